@@ -1,0 +1,62 @@
+"""gdmp_jax: Geometric (phase-independent) Dynamic Movement Primitives in JAX.
+
+Importing the package enables 64-bit floats in JAX (``jax_enable_x64``) so that float64
+inputs stay float64 (fits, optimisation, stability); float32 inputs stay float32. On jaxlib
+< 0.11 it also disables XLA:CPU's fusion emitter (see :mod:`gdmp_jax._xla_flags`), which only
+takes effect when ``gdmp_jax`` is imported before ``jax``.
+"""
+
+from gdmp_jax import _xla_flags
+
+_xla_flags.configure()
+
+import jax  # noqa: E402
+
+jax.config.update("jax_enable_x64", True)
+
+from gdmp_jax.basis import RBFBasis, authors_basis, basis_functions  # noqa: E402
+from gdmp_jax.demos import Demonstration, make_demo  # noqa: E402
+from gdmp_jax.dmp import (  # noqa: E402
+    Gains,
+    SphereObstacles,
+    Trajectory,
+    default_gains,
+    obstacle_acceleration,
+    reference,
+    rollout,
+    scaling,
+)
+from gdmp_jax.path import FitQuality, GeometricPath, evaluate, fit_path, fit_quality  # noqa: E402
+from gdmp_jax.phase import Phase, clamp_phase, original_phase, phase_from_arrays  # noqa: E402
+from gdmp_jax.sampling import SpatialSamples, default_capacity, spatial_sampling, valid_mask  # noqa: E402
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "Demonstration",
+    "FitQuality",
+    "Gains",
+    "GeometricPath",
+    "Phase",
+    "RBFBasis",
+    "SpatialSamples",
+    "SphereObstacles",
+    "Trajectory",
+    "authors_basis",
+    "basis_functions",
+    "clamp_phase",
+    "default_capacity",
+    "default_gains",
+    "evaluate",
+    "fit_path",
+    "fit_quality",
+    "make_demo",
+    "obstacle_acceleration",
+    "original_phase",
+    "phase_from_arrays",
+    "reference",
+    "rollout",
+    "scaling",
+    "spatial_sampling",
+    "valid_mask",
+]

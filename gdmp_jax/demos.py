@@ -1,0 +1,110 @@
+"""Seeded synthetic kinesthetic demonstrations (3-D, 1 kHz, pauses, rests, tremor).
+
+Each demonstration is a sequence of segments: a rest (the hand held still, with optional
+slow drift) or a motion along a geometric curve (a straight line or a cubic Bezier curve)
+timed by a minimum-jerk law ``10u^3 - 15u^4 + 6u^5``. Physiological tremor (8-12 Hz,
+band-limited, seeded) of a chosen peak amplitude is added on top, as in a real recording.
+
+Two embedded demonstrations:
+
+``"insertion"``
+    Rest 2 s, curved approach to a point over a hole, pause 4 s (drifting 2 mm), straight
+    descent into the hole, rest 2 s (about 13 s, 0.6 m).
+``"curve"``
+    Rest 2 s, a curved 3-D path with a 3 s pause midway, rest 2 s (about 14 s, 1.1 m).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+__all__ = ["Demonstration", "make_demo", "DEMO_KINDS"]
+
+DEMO_KINDS = ("insertion", "curve")
+
+
+class Demonstration(NamedTuple):
+    """A raw demonstration: ``t (N,)`` [s] and ``y (N, 3)`` [m]."""
+
+    t: np.ndarray
+    y: np.ndarray
+
+
+def _min_jerk(u):
+    return u**3 * (10.0 - 15.0 * u + 6.0 * u**2)
+
+
+def _bezier(points, u):
+    p0, p1, p2, p3 = (np.asarray(p, dtype=float) for p in points)
+    u = u[:, None]
+    return (1 - u) ** 3 * p0 + 3 * (1 - u) ** 2 * u * p1 + 3 * (1 - u) * u**2 * p2 + u**3 * p3
+
+
+def _tremor(n: int, rate: float, amplitude: float, rng: np.random.Generator) -> np.ndarray:
+    """Band-limited (8-12 Hz) noise per axis, scaled to a peak of ``amplitude`` metres."""
+    if amplitude == 0:
+        return np.zeros((n, 3))
+    spectrum = np.fft.rfft(rng.standard_normal((n, 3)), axis=0)
+    freqs = np.fft.rfftfreq(n, d=1.0 / rate)
+    spectrum[(freqs < 8.0) | (freqs > 12.0)] = 0.0
+    signal = np.fft.irfft(spectrum, n=n, axis=0)
+    return amplitude * signal / np.max(np.abs(signal))
+
+
+def _segments(kind: str):
+    """(duration [s], curve(u) -> (n, 3)) pairs; the curve of a rest is constant."""
+    line = lambda a, b: (lambda u: np.asarray(a) + _min_jerk(u)[:, None] * (np.asarray(b) - np.asarray(a)))  # noqa: E731
+    rest = lambda p, drift=(0.0, 0.0, 0.0): (lambda u: np.asarray(p) + u[:, None] * np.asarray(drift))  # noqa: E731
+    bezier = lambda pts: (lambda u: _bezier(pts, _min_jerk(u)))  # noqa: E731
+    if kind == "insertion":
+        home, above, hole = (0.45, -0.20, 0.40), (0.55, 0.15, 0.25), (0.55, 0.15, 0.10)
+        drifted = (0.5515, 0.1514, 0.2500)
+        return [
+            (2.0, rest(home)),
+            (3.0, bezier([home, (0.45, 0.00, 0.55), (0.60, 0.10, 0.35), above])),
+            (4.0, rest(above, np.subtract(drifted, above))),
+            (2.0, line(drifted, hole)),
+            (2.0, rest(hole)),
+        ]
+    if kind == "curve":
+        a, b, c = (0.40, -0.30, 0.30), (0.55, 0.00, 0.50), (0.40, 0.30, 0.25)
+        return [
+            (2.0, rest(a)),
+            (3.5, bezier([a, (0.70, -0.30, 0.35), (0.65, -0.10, 0.60), b])),
+            (3.0, rest(b)),
+            (3.5, bezier([b, (0.45, 0.10, 0.40), (0.20, 0.25, 0.45), c])),
+            (2.0, rest(c)),
+        ]
+    raise ValueError(f"kind must be one of {DEMO_KINDS}, got {kind!r}")
+
+
+def make_demo(kind: str = "insertion", seed: int = 0, tremor: float = 0.0005, rate: float = 1000.0) -> Demonstration:
+    """Generate an embedded synthetic demonstration.
+
+    Parameters
+    ----------
+    kind : ``"insertion"`` or ``"curve"`` (see the module docstring).
+    seed : seed of the tremor.
+    tremor : peak tremor amplitude per axis [m] (0.5 mm by default; below the authors'
+        Delta = 6 mm, so spatial sampling filters it out).
+    rate : sampling rate [Hz] (1 kHz like the authors' recordings).
+
+    Returns
+    -------
+    Demonstration with ``t`` starting at 0.
+    """
+    if rate <= 0 or not np.isfinite(rate):
+        raise ValueError(f"rate must be > 0, got {rate}")
+    if tremor < 0 or not np.isfinite(tremor):
+        raise ValueError(f"tremor must be >= 0, got {tremor}")
+    pieces = []
+    for duration, curve in _segments(kind):
+        n = int(round(duration * rate))
+        pieces.append(curve(np.arange(n) / n))
+    pieces.append(pieces[-1][-1:])  # the final sample closes the last segment
+    y = np.concatenate(pieces, axis=0)
+    t = np.arange(len(y)) / rate
+    rng = np.random.default_rng(seed)
+    return Demonstration(t=t, y=y + _tremor(len(y), rate, tremor, rng))

@@ -1,0 +1,160 @@
+"""The geometric path ``y*(s) = sum_i w_i phi_i(s)`` (eq. 10-12).
+
+The weights minimise the squared deviation from the spatial samples (eq. 11) subject to the
+two equalities ``y*(0) = y_Delta,0`` and ``y*(s_f) = y_Delta,M`` (solved through the KKT
+system). Padding entries of :class:`~gdmp_jax.sampling.SpatialSamples` carry zero weight, so
+the fit jits and vmaps over a batch of demonstrations with equal capacity. Float64 is the
+intended precision for fits; float32 inputs are accepted and fitted in float32.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from gdmp_jax import _validation
+from gdmp_jax._batch import over_leading
+from gdmp_jax.basis import RBFBasis, authors_basis, basis_functions
+from gdmp_jax.sampling import SpatialSamples, valid_mask
+
+__all__ = ["GeometricPath", "FitQuality", "fit_path", "evaluate", "fit_quality"]
+
+
+class GeometricPath(NamedTuple):
+    """A fitted arc-length path.
+
+    Attributes
+    ----------
+    weights : (..., n_basis, d) RBF weights ``w`` of eq. (10).
+    basis : RBFBasis with fields ``(..., n_basis)``.
+    s_f : (...,) path length ``s_f = M delta``.
+    start : (..., d) ``y*(0) = y_r(0)``, the demonstrated start.
+    goal : (..., d) ``y*(s_f) = g_r``, the demonstrated goal.
+    """
+
+    weights: jax.Array
+    basis: RBFBasis
+    s_f: jax.Array
+    start: jax.Array
+    goal: jax.Array
+
+
+class FitQuality(NamedTuple):
+    """Deviation of the fitted path from its spatial samples.
+
+    Attributes
+    ----------
+    rms : (..., d) per-axis RMS deviation [m].
+    max : (...,) largest Euclidean deviation [m].
+    speed_min, speed_max : (...,) range of ``||y*'(s)||`` over the samples (1 for an exact
+        arc-length parameterisation, eq. 21).
+    """
+
+    rms: jax.Array
+    max: jax.Array
+    speed_min: jax.Array
+    speed_max: jax.Array
+
+
+def _fit_single(s, y, mask, count, n_basis):
+    last = count - 1
+    s_f = s[last]
+    basis = authors_basis(s_f, n_basis)
+    (phi,) = basis_functions(basis, s)
+    weight = mask.astype(y.dtype)[:, None]
+    gram = 2.0 * phi.T @ (weight * phi)
+    rhs = 2.0 * phi.T @ (weight * y)
+    (phi_ends,) = basis_functions(basis, jnp.stack([s[0], s_f]))
+    ends = jnp.stack([y[0], y[last]])
+    n = n_basis
+    kkt = jnp.zeros((n + 2, n + 2), dtype=y.dtype)
+    kkt = kkt.at[:n, :n].set(gram).at[:n, n:].set(phi_ends.T).at[n:, :n].set(phi_ends)
+    solution = jnp.linalg.solve(kkt, jnp.concatenate([rhs, ends], axis=0))
+    return GeometricPath(weights=solution[:n], basis=basis, s_f=s_f, start=y[0], goal=y[last])
+
+
+def fit_path(samples: SpatialSamples, n_basis: int = 22) -> GeometricPath:
+    """Fit ``y*(s)`` to spatial samples by endpoint-constrained least squares (eq. 10-11).
+
+    Parameters
+    ----------
+    samples : SpatialSamples with fields ``(..., capacity[, d])``.
+    n_basis : number of normalised Gaussian RBFs, N >= 2 (the authors use 22).
+
+    Returns
+    -------
+    GeometricPath with leading batch dimensions as ``samples``.
+    """
+    if int(n_basis) != n_basis or n_basis < 2:
+        raise ValueError(f"n_basis must be an integer >= 2, got {n_basis}")
+    if _validation.is_concrete(samples):
+        counts = np.asarray(samples.count)
+        if np.any(counts < 2):
+            raise ValueError(f"samples must hold at least 2 valid entries, got count {counts.min()}")
+    mask = valid_mask(samples)
+    fit = over_leading(lambda s, y, m, c: _fit_single(s, y, m, c, int(n_basis)), jnp.ndim(samples.count))
+    return fit(samples.s, samples.y, mask, samples.count)
+
+
+def _combine(path: GeometricPath, phis):
+    return tuple(jnp.einsum("...n,nd->...d", phi, path.weights) for phi in phis)
+
+
+def evaluate(path: GeometricPath, s, order: int = 2, method: str = "closed_form") -> tuple[jax.Array, ...]:
+    """Evaluate ``y*(s)`` and its derivatives in ``s`` (eq. 10, 12).
+
+    Parameters
+    ----------
+    path : GeometricPath of one demonstration (``jax.vmap`` over a batch of paths).
+    s : (...) arc-length values (not clamped; clamp with :func:`gdmp_jax.phase.clamp_phase`).
+    order : highest derivative, 0 to 3.
+    method : ``"closed_form"`` (the derivatives of :mod:`gdmp_jax.basis`) or ``"autodiff"``
+        (nested forward-mode ``jax.jvp`` through the basis); both agree to rounding.
+
+    Returns
+    -------
+    tuple ``(y*, y*', y*'', y*''')[: order + 1]``, each of shape ``(..., d)``.
+    """
+    if method == "closed_form":
+        return _combine(path, basis_functions(path.basis, s, order))
+    if method == "autodiff":
+        if not 0 <= order <= 3:
+            raise ValueError(f"order must be 0, 1, 2 or 3, got {order}")
+
+        def value(x):
+            (phi,) = basis_functions(path.basis, x)
+            return phi @ path.weights
+
+        derivs = [value]
+        for _ in range(order):
+            prev = derivs[-1]
+            derivs.append(lambda x, f=prev: jax.jvp(f, (x,), (jnp.ones_like(x),))[1])
+        s = jnp.asarray(s)
+        flat = s.reshape(-1)
+        outs = [jax.vmap(f)(flat) for f in derivs]
+        return tuple(o.reshape(s.shape + o.shape[-1:]) for o in outs)
+    raise ValueError(f"method must be 'closed_form' or 'autodiff', got {method!r}")
+
+
+def fit_quality(path: GeometricPath, samples: SpatialSamples) -> FitQuality:
+    """RMS and maximum deviation of ``y*`` from the samples, and the range of ``||y*'||``.
+
+    Both arguments carry the same leading batch dimensions.
+    """
+
+    def single(path_, s, y, mask):
+        value, slope = evaluate(path_, s, order=1)
+        err = jnp.where(mask[:, None], value - y, 0.0)
+        n = jnp.sum(mask)
+        speed = jnp.linalg.norm(slope, axis=-1)
+        return FitQuality(
+            rms=jnp.sqrt(jnp.sum(err**2, axis=0) / n),
+            max=jnp.max(jnp.linalg.norm(err, axis=-1)),
+            speed_min=jnp.min(jnp.where(mask, speed, jnp.inf)),
+            speed_max=jnp.max(jnp.where(mask, speed, -jnp.inf)),
+        )
+
+    return over_leading(single, jnp.ndim(samples.count))(path, samples.s, samples.y, valid_mask(samples))

@@ -1,0 +1,85 @@
+"""The spatial-adaptation scenarios of Fig. 3: original, new goal, new start, obstacle.
+
+Used by ``gdmp demo`` and ``experiments/fig03_spatial_adaptation.py``.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax.numpy as jnp
+import numpy as np
+
+from gdmp_jax.dmp import SphereObstacles, Trajectory, reference, rollout, scaling
+from gdmp_jax.io import GDMPModel
+from gdmp_jax.path import evaluate
+from gdmp_jax.phase import Phase, original_phase
+
+__all__ = ["Adaptation", "spatial_adaptation", "obstacle_on_path"]
+
+
+class Adaptation(NamedTuple):
+    """Rollouts of the four scenarios under the original timing law, with their metrics."""
+
+    phase: Phase
+    original: Trajectory
+    new_goal: Trajectory
+    new_start: Trajectory
+    obstacle: Trajectory
+    obstacles: SphereObstacles
+    goal: np.ndarray
+    start: np.ndarray
+    metrics: dict
+
+
+def obstacle_on_path(model: GDMPModel, radius: float = 0.03, fraction: float = 0.5) -> SphereObstacles:
+    """A sphere centred 1 cm beside the path at ``s = fraction * s_f`` (so it blocks the path)."""
+    path = model.path
+    s = fraction * path.s_f
+    point, tangent = evaluate(path, s, order=1)
+    side = jnp.cross(tangent, jnp.array([0.0, 0.0, 1.0]))
+    side = side / jnp.linalg.norm(side)
+    return SphereObstacles(
+        centres=(point + 0.01 * side)[None],
+        radii=jnp.array([radius]),
+        gain=jnp.asarray(2e-5),
+        influence=jnp.asarray(0.05),
+    )
+
+
+def _deviation(path, phase, traj, start, goal):
+    eta = scaling(path, start, goal)
+    y_ref = reference(path, phase.s, phase.sdot, phase.sddot, eta, goal)[0]
+    return float(jnp.max(jnp.linalg.norm(traj.y - y_ref, axis=-1)))
+
+
+def spatial_adaptation(
+    model: GDMPModel,
+    goal_offset=(0.05, -0.08, 0.06),
+    start_offset=(-0.06, 0.05, 0.05),
+    dt: float = 1e-3,
+) -> Adaptation:
+    """Roll the GDMP out with the original timing law in the four scenarios of Fig. 3."""
+    path = model.path
+    phase = original_phase(model.samples, dt=dt)
+    goal = np.asarray(path.goal) + np.asarray(goal_offset)
+    start = np.asarray(path.start) + np.asarray(start_offset)
+    obstacles = obstacle_on_path(model)
+    original = rollout(path, phase)
+    new_goal = rollout(path, phase, path.start, goal)
+    new_start = rollout(path, phase, start, path.goal)
+    avoided = rollout(path, phase, obstacles=obstacles)
+    clearance = jnp.linalg.norm(avoided.y - obstacles.centres[0], axis=-1) - obstacles.radii[0]
+    metrics = {
+        "tracking_error_original_m": _deviation(path, phase, original, path.start, path.goal),
+        "tracking_error_new_goal_m": _deviation(path, phase, new_goal, path.start, goal),
+        "tracking_error_new_start_m": _deviation(path, phase, new_start, start, path.goal),
+        "final_error_new_goal_m": float(jnp.linalg.norm(new_goal.y[-1] - goal)),
+        "final_error_new_start_m": float(jnp.linalg.norm(new_start.y[-1] - path.goal)),
+        "obstacle_min_clearance_m": float(jnp.min(clearance)),
+        "obstacle_final_error_m": float(jnp.linalg.norm(avoided.y[-1] - path.goal)),
+        "path_min_clearance_m": float(
+            jnp.min(jnp.linalg.norm(original.y - obstacles.centres[0], axis=-1) - obstacles.radii[0])
+        ),
+    }
+    return Adaptation(phase, original, new_goal, new_start, avoided, obstacles, goal, start, metrics)
