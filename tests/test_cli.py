@@ -1,0 +1,61 @@
+import json
+
+import numpy as np
+import pytest
+
+from gdmp_jax.cli import main
+
+
+def test_help_for_every_subcommand(capsys):
+    for args in ([], ["demo"], ["sample"], ["fit"], ["reproduce"]):
+        with pytest.raises(SystemExit) as exc:
+            main([*args, "--help"])
+        assert exc.value.code == 0
+        assert "usage: gdmp" in capsys.readouterr().out
+
+
+def test_demo_writes_figures_and_summary(tmp_path, capsys):
+    assert main(["demo", "--out", str(tmp_path)]) == 0
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    for fig in summary["figures"]:
+        assert open(fig, "rb").read(8) == b"\x89PNG\r\n\x1a\n"
+    assert summary["reproduction"]["tracking_error_original_m"] < 1e-4
+    assert summary["reproduction"]["obstacle_min_clearance_m"] > 0
+    assert str(tmp_path) in capsys.readouterr().err
+
+
+def test_sample_fit_reproduce(tmp_path, insertion_demo, capsys):
+    demo = tmp_path / "demo.csv"
+    np.savetxt(demo, np.column_stack([insertion_demo.t, insertion_demo.y]), delimiter=",", header="t,x,y,z", comments="")
+    assert main(["sample", str(demo), "--delta", "0.006", "-o", str(tmp_path / "s.csv")]) == 0
+    with open(tmp_path / "s.csv") as fh:
+        assert fh.readline().strip() == "t,s,x,y,z"
+    table = np.loadtxt(tmp_path / "s.csv", delimiter=",", skiprows=1)
+    np.testing.assert_allclose(np.linalg.norm(np.diff(table[:, 2:], axis=0), axis=1), 0.006, atol=1e-8)
+    capsys.readouterr()
+    assert main(["fit", str(demo), "--delta", "0.006", "-o", str(tmp_path / "m.npz")]) == 0
+    quality = json.loads(capsys.readouterr().out)
+    assert quality["max_m"] < 5e-3 and len(quality["rms_m"]) == 3
+    goal = ["0.6", "0.2", "0.1"]
+    assert main(["reproduce", str(tmp_path / "m.npz"), "--goal", *goal, "-o", str(tmp_path / "traj.csv")]) == 0
+    traj = np.loadtxt(tmp_path / "traj.csv", delimiter=",", skiprows=1)
+    assert traj.shape[1] == 10
+    np.testing.assert_allclose(traj[-1, 1:4], [0.6, 0.2, 0.1], atol=1e-5)
+
+
+@pytest.mark.parametrize(
+    "args, match",
+    [
+        (["sample", "missing.csv", "--delta", "0.006", "-o", "x.csv"], "does not exist"),
+        (["fit", "DEMO", "--delta", "-1", "-o", "m.npz"], "delta must be > 0"),
+        (["fit", "DEMO", "--delta", "0.006", "--n-basis", "1", "-o", "m.npz"], "n-basis"),
+        (["reproduce", "missing.npz", "-o", "t.csv"], "cannot be read"),
+    ],
+)
+def test_errors_are_one_line_with_exit_code_2(tmp_path, insertion_demo, capsys, args, match):
+    demo = tmp_path / "demo.npy"
+    np.save(demo, np.column_stack([insertion_demo.t, insertion_demo.y]))
+    args = [str(demo) if a == "DEMO" else (str(tmp_path / a) if a.endswith((".csv", ".npz")) else a) for a in args]
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("gdmp: error:") and match in err and "\n" not in err

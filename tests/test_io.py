@@ -1,0 +1,60 @@
+import numpy as np
+import pytest
+from scipy.io import savemat
+
+from gdmp_jax.io import fit_model, load_demo, load_model, save_model
+
+
+def test_csv_with_and_without_header_npy_and_mat(tmp_path, insertion_demo):
+    table = np.column_stack([insertion_demo.t, insertion_demo.y])
+    np.savetxt(tmp_path / "h.csv", table, delimiter=",", header="t,x,y,z", comments="")
+    np.savetxt(tmp_path / "n.csv", table, delimiter=",")
+    np.save(tmp_path / "d.npy", table)
+    savemat(tmp_path / "d.mat", {"t": insertion_demo.t, "y": insertion_demo.y})
+    savemat(tmp_path / "m.mat", {"demo": table})
+    for name in ["h.csv", "n.csv", "d.npy", "d.mat", "m.mat"]:
+        t, y = load_demo(tmp_path / name)
+        np.testing.assert_allclose(t, insertion_demo.t, atol=1e-12)
+        np.testing.assert_allclose(y, insertion_demo.y, atol=1e-12)
+
+
+def test_quaternion_columns(tmp_path):
+    t = np.linspace(0, 1, 101)
+    table = np.column_stack([t, t, 0 * t, 0 * t, np.ones_like(t), 0 * t, 0 * t, 0 * t])
+    np.save(tmp_path / "q.npy", table)
+    _, y = load_demo(tmp_path / "q.npy")
+    assert y.shape == (101, 7)
+    assert fit_model(t, y, 0.01).samples.y.shape[-1] == 7
+
+
+@pytest.mark.parametrize(
+    "content, match",
+    [("t,x,y,z\n0,1,2\n", "malformed"), ("0,1,2,3,4\n1,2,3,4,5\n", "4 or 8 columns"), ("a,b\nc,d\n", "malformed")],
+)
+def test_malformed_files(tmp_path, content, match):
+    f = tmp_path / "bad.csv"
+    f.write_text(content)
+    with pytest.raises(ValueError, match=match):
+        load_demo(f)
+
+
+def test_missing_and_unknown_files(tmp_path):
+    with pytest.raises(ValueError, match="does not exist"):
+        load_demo(tmp_path / "none.csv")
+    (tmp_path / "x.txt").write_text("1")
+    with pytest.raises(ValueError, match="unknown extension"):
+        load_demo(tmp_path / "x.txt")
+    (tmp_path / "m.npz").write_text("not a zip")
+    with pytest.raises(ValueError, match="cannot be read"):
+        load_model(tmp_path / "m.npz")
+
+
+def test_model_round_trip_bit_for_bit(tmp_path, insertion_model):
+    save_model(tmp_path / "m.npz", insertion_model)
+    loaded = load_model(tmp_path / "m.npz")
+    import jax
+
+    for a, b in zip(jax.tree.leaves(insertion_model), jax.tree.leaves(loaded)):
+        a, b = np.asarray(a), np.asarray(b)
+        assert a.dtype == b.dtype and a.shape == b.shape
+        assert a.tobytes() == b.tobytes()
