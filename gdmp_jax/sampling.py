@@ -88,9 +88,10 @@ def _circle_segment_fraction(a, b, centre, delta):
     """
     d = b - a
     w = a - centre
-    qa = jnp.dot(d, d)
-    qb = 2.0 * jnp.dot(d, w)
-    qc = jnp.dot(w, w) - delta**2  # <= 0
+    # Elementwise sums, not jnp.dot: under vmap a dot becomes a slow batched matmul on the CPU.
+    qa = jnp.sum(d * d, axis=-1)
+    qb = 2.0 * jnp.sum(d * w, axis=-1)
+    qc = jnp.sum(w * w, axis=-1) - delta**2  # <= 0
     disc = jnp.sqrt(jnp.maximum(qb * qb - 4.0 * qa * qc, 0.0))
     safe_qa = jnp.where(qa > 0, qa, 1.0)
     plus = (-qb + disc) / (2.0 * safe_qa)
@@ -100,8 +101,16 @@ def _circle_segment_fraction(a, b, centre, delta):
     return jnp.clip(jnp.where(qa > 0, lam, 1.0), 0.0, 1.0)
 
 
-def _sample_indices(positions, delta, capacity: int):
+def _sample_indices(positions, delta, capacity: int, window: int = 64):
     """Alg. 1 on the position columns: segment index and fraction of each spatial sample.
+
+    Alg. 1 advances ``i`` while ``||y_{i+1} - y_c|| <= delta`` and places a sample on the
+    first segment where it is exceeded. Instead of one step per raw sample, each step of the
+    ``lax.scan`` tests the next ``window`` raw points against ``y_c`` at once and jumps to the
+    first one farther than ``delta`` (or ``window`` points ahead when there is none, e.g. in a
+    pause). A step either places one sample or advances ``window`` points, so
+    ``capacity - 1 + ceil((N - 1) / window)`` steps always suffice; the carry is only
+    ``(i, y_c)`` and the samples are compacted from the stacked step outputs afterwards.
 
     Parameters
     ----------
@@ -115,36 +124,30 @@ def _sample_indices(positions, delta, capacity: int):
     count : int scalar; overflow : bool scalar.
     """
     n = positions.shape[0]
-    segment = jnp.zeros(capacity, dtype=jnp.int32)
-    fraction = jnp.zeros(capacity, dtype=positions.dtype)
+    padded = jnp.concatenate([positions, jnp.repeat(positions[-1:], window, axis=0)], axis=0)
+    steps = capacity - 1 + -(-(n - 1) // window)
 
-    def over_segment(carry, i):
-        current, count, segment, fraction, overflow = carry
-        a, b = positions[i], positions[i + 1]
+    def step(carry, _):
+        i, current = carry
+        ahead = jax.lax.dynamic_slice_in_dim(padded, i + 1, window)  # y_{i+1}, ..., y_{i+window}
+        far = (jnp.sum((ahead - current) ** 2, axis=-1) > delta**2) & (i < n - 1)
+        found = jnp.any(far)
+        j = i + jnp.argmax(far).astype(i.dtype)  # first segment [y_j, y_{j+1}] that leaves the ball
+        a, b = padded[j], padded[j + 1]
+        lam = _circle_segment_fraction(a, b, current, delta)
+        current = jnp.where(found, a + lam * (b - a), current)
+        i = jnp.where(found, j, jnp.minimum(i + window, n - 1)).astype(j.dtype)
+        return (i, current), (j, lam, found)
 
-        def cond(state):
-            current, count, _, _ = state
-            return (jnp.linalg.norm(b - current) > delta) & (count < capacity)
-
-        def body(state):
-            current, count, segment, fraction = state
-            lam = _circle_segment_fraction(a, b, current, delta)
-            current = a + lam * (b - a)
-            segment = segment.at[count].set(i)
-            fraction = fraction.at[count].set(lam)
-            return current, count + 1, segment, fraction
-
-        current, count, segment, fraction = jax.lax.while_loop(
-            cond, body, (current, count, segment, fraction)
-        )
-        overflow = overflow | (jnp.linalg.norm(b - current) > delta)
-        return (current, count, segment, fraction, overflow), None
-
-    init = (positions[0], jnp.int32(1), segment, fraction, jnp.bool_(False))
-    (_, count, segment, fraction, overflow), _ = jax.lax.scan(
-        over_segment, init, jnp.arange(n - 1, dtype=jnp.int32)
+    (i, current), (seg, lam, found) = jax.lax.scan(
+        step, (jnp.int32(0), positions[0]), None, length=steps, unroll=4
     )
-    return segment, fraction, count, overflow
+    slot = jnp.where(found, jnp.cumsum(found), capacity)  # sample k = 1, 2, ... or dropped
+    segment = jnp.zeros(capacity, jnp.int32).at[slot].set(seg, mode="drop")
+    fraction = jnp.zeros(capacity, positions.dtype).at[slot].set(lam, mode="drop")
+    total = 1 + jnp.sum(found)
+    remaining = (jnp.arange(n) > i) & (jnp.sum((positions - current) ** 2, axis=-1) > delta**2)
+    return segment, fraction, jnp.minimum(total, capacity).astype(jnp.int32), (total > capacity) | jnp.any(remaining)
 
 
 def _slerp(q0, q1, lam):

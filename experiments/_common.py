@@ -1,0 +1,53 @@
+"""Shared helpers of the experiment scripts: the output folder, the machine, JSON output."""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import time
+
+import gdmp_jax  # noqa: F401  (XLA flags and float64 before jax is used)
+import jax
+
+RESULTS = os.environ.get("GDMP_RESULTS", os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "results"))
+
+
+def out_path(name: str) -> str:
+    os.makedirs(RESULTS, exist_ok=True)
+    return os.path.abspath(os.path.join(RESULTS, name))
+
+
+def machine() -> dict:
+    cpu = platform.processor()
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as fh:
+            cpu = next(line.split(":", 1)[1].strip() for line in fh if line.startswith("model name"))
+    except (OSError, StopIteration):
+        pass
+    dev = jax.devices()[0]
+    return {
+        "cpu": cpu,
+        "cores": os.cpu_count(),
+        "jax": jax.__version__,
+        "backend": jax.default_backend(),
+        "device": getattr(dev, "device_kind", str(dev)),
+    }
+
+
+def write_json(name: str, data: dict) -> str:
+    path = out_path(name)
+    with open(path, "w", encoding="utf-8") as fh:
+        json.dump({"machine": machine(), **data}, fh, indent=2)
+    print(f"wrote {path}")
+    return path
+
+
+def best_time(fn, repeat: int = 3) -> float:
+    """Best wall time of ``fn()`` over ``repeat`` runs (``fn`` must block until done)."""
+    best = float("inf")
+    for _ in range(repeat):
+        start = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - start)
+    return best
