@@ -174,9 +174,13 @@ def rollout(
     obstacles: SphereObstacles | None = None,
     external=None,
     method: str = "rk4",
+    final_only: bool = False,
     unroll: int = 1,
 ) -> Trajectory:
     """Integrate the transformation system (15)/(28) along a given phase, as one ``lax.scan``.
+
+    The forcing term is evaluated inside the scan, step by step, so memory is
+    O(n_steps * d) for the trajectory (O(d) with ``final_only``), never O(n_steps * n_basis).
 
     Parameters
     ----------
@@ -188,6 +192,7 @@ def rollout(
     external : optional (n, d) external force per unit mass ``F_h`` of eq. (28).
     method : ``"rk4"`` (classical Runge-Kutta; the phase and ``F_h`` are linearly interpolated
         at the half steps) or ``"euler"`` (semi-implicit Euler: velocity first, then position).
+    final_only : return only the final state (arrays of shape ``(1,)`` and ``(1, d)``).
     unroll : loop unrolling of the scan (a speed knob; results do not change).
 
     Returns
@@ -204,40 +209,48 @@ def rollout(
     n = phase.s.shape[-1]
     dt = phase.t[1] - phase.t[0]
     external = jnp.zeros((n, d), path.weights.dtype) if external is None else jnp.asarray(external)
-    drive = _drive(path, phase.s, phase.sdot, phase.sddot, eta, goal, gains)
     a, ab = gains.alpha, gains.alpha * gains.beta
+    drive = lambda s, sdot, sddot: _drive(path, s, sdot, sddot, eta, goal, gains)  # noqa: E731
 
     def accel(y, ydot, u, force):
         return u - a * ydot - ab * y + obstacle_acceleration(obstacles, y) + force
 
+    knots = (phase.s, phase.sdot, phase.sddot, external)
     if method == "euler":
-        inputs = (drive[:-1], external[:-1])
+        inputs = jax.tree.map(lambda x: x[:-1], knots)
 
         def step(state, inp):
             y, ydot = state
-            ydot = ydot + dt * accel(y, ydot, *inp)
+            s, sdot, sddot, force = inp
+            ydot = ydot + dt * accel(y, ydot, drive(s, sdot, sddot), force)
             y = y + dt * ydot
-            return (y, ydot), (y, ydot)
-
+            return (y, ydot), None if final_only else (y, ydot)
     else:
-        mid = _drive(path, _midpoint(phase.s), _midpoint(phase.sdot), _midpoint(phase.sddot), eta, goal, gains)
-        inputs = (drive[:-1], mid, drive[1:], external[:-1], _midpoint(external), external[1:])
+        inputs = (jax.tree.map(_midpoint, knots), jax.tree.map(lambda x: x[1:], knots))
 
         def step(state, inp):
-            y, ydot = state
-            u0, um, u1, f0, fm, f1 = inp
+            y, ydot, u0, f0 = state
+            (sm, sdm, sddm, fm), (s1, sd1, sdd1, f1) = inp
+            um, u1 = drive(sm, sdm, sddm), drive(s1, sd1, sdd1)
             k1v, k1a = ydot, accel(y, ydot, u0, f0)
             k2v, k2a = ydot + 0.5 * dt * k1a, accel(y + 0.5 * dt * k1v, ydot + 0.5 * dt * k1a, um, fm)
             k3v, k3a = ydot + 0.5 * dt * k2a, accel(y + 0.5 * dt * k2v, ydot + 0.5 * dt * k2a, um, fm)
             k4v, k4a = ydot + dt * k3a, accel(y + dt * k3v, ydot + dt * k3a, u1, f1)
             y = y + dt / 6.0 * (k1v + 2 * k2v + 2 * k3v + k4v)
             ydot = ydot + dt / 6.0 * (k1a + 2 * k2a + 2 * k3a + k4a)
-            return (y, ydot), (y, ydot)
+            return (y, ydot, u1, f1), None if final_only else (y, ydot)
 
     _, dy0, _ = evaluate(path, phase.s[0], order=2)
     ydot0 = eta * dy0 * phase.sdot[0]
-    _, (ys, ydots) = jax.lax.scan(step, (start, ydot0), inputs, unroll=unroll)
-    y = jnp.concatenate([start[None], ys], axis=0)
-    ydot = jnp.concatenate([ydot0[None], ydots], axis=0)
-    yddot = jax.vmap(accel)(y, ydot, drive, external)
-    return Trajectory(t=phase.t, y=y, ydot=ydot, yddot=yddot)
+    carry0 = (start, ydot0)
+    if method == "rk4":  # the drive at the step's start is carried from the previous step
+        carry0 = carry0 + (drive(phase.s[0], phase.sdot[0], phase.sddot[0]), external[0])
+    final, history = jax.lax.scan(step, carry0, inputs, unroll=unroll)
+    if final_only:
+        y, ydot = final[0][None], final[1][None]
+        u, force, t = drive(phase.s[-1:], phase.sdot[-1:], phase.sddot[-1:]), external[-1:], phase.t[-1:]
+    else:
+        y = jnp.concatenate([start[None], history[0]], axis=0)
+        ydot = jnp.concatenate([ydot0[None], history[1]], axis=0)
+        u, force, t = drive(phase.s, phase.sdot, phase.sddot), external, phase.t
+    return Trajectory(t=t, y=y, ydot=ydot, yddot=jax.vmap(accel)(y, ydot, u, force))

@@ -1,0 +1,63 @@
+"""Spreading a batched computation over all local devices with ``jax.sharding``.
+
+:func:`shard_batch` runs a function that is already batched over the leading axis of its
+arguments (a ``jax.vmap`` of a closed loop, a rollout, a sweep) with that axis split over a
+1-D ``Mesh`` of the local devices. Any batch size works: the batch is padded to a multiple of
+the device count by repeating its last entry, and the padding is dropped from the results.
+The computation is the same XLA program, partitioned by the compiler, so the results equal
+the unsharded ones.
+
+Several hosts: call ``jax.distributed.initialize()`` on every host first; ``jax.devices()``
+then lists the devices of all hosts and the same call shards over all of them (each host
+must pass the same global arguments). On the CPU, ``XLA_FLAGS=--xla_force_host_platform_device_count=N``
+(set before jax is imported) splits the processor into N devices, one per core.
+"""
+
+from __future__ import annotations
+
+from typing import Callable, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+__all__ = ["shard_batch"]
+
+
+def _pad(x, size: int):
+    extra = size - x.shape[0]
+    if extra == 0:
+        return x
+    return jnp.concatenate([x, jnp.repeat(x[-1:], extra, axis=0)], axis=0)
+
+
+def shard_batch(fn: Callable, *args, devices: Sequence[jax.Device] | None = None):
+    """Evaluate ``jax.jit(fn)(*args)`` with the leading (batch) axis split over ``devices``.
+
+    Parameters
+    ----------
+    fn : function of pytrees whose every leaf has the batch as its leading axis, returning
+        pytrees batched the same way (e.g. ``jax.vmap(single)``).
+    *args : the batched arguments; every leaf has the same leading size ``B``.
+    devices : default ``jax.devices()`` (all local devices, or all hosts' after
+        ``jax.distributed.initialize``).
+
+    Returns
+    -------
+    The outputs of ``fn`` with leading size ``B`` (the padding removed).
+    """
+    devices = list(jax.devices() if devices is None else devices)
+    leaves = jax.tree.leaves(args)
+    if not leaves:
+        raise ValueError("shard_batch needs at least one batched argument")
+    sizes = {np.shape(x)[0] if np.ndim(x) else None for x in leaves}
+    if len(sizes) != 1 or None in sizes:
+        raise ValueError(f"every argument leaf must share the leading batch size, got sizes {sorted(map(str, sizes))}")
+    batch = sizes.pop()
+    padded_size = -(-batch // len(devices)) * len(devices)
+    mesh = Mesh(np.array(devices), ("batch",))
+    sharding = NamedSharding(mesh, PartitionSpec("batch"))
+    placed = jax.tree.map(lambda x: jax.device_put(_pad(jnp.asarray(x), padded_size), sharding), args)
+    out = jax.jit(fn)(*placed)
+    return jax.tree.map(lambda x: x[:batch], out)
