@@ -111,7 +111,7 @@ def main() -> None:
     print(f"{'gdmp_jax vmap+scan':<24}{steps / ours:>14.3e}")
     print(f"{'NumPy loop (same method)':<24}{ref_rate:>14.3e}")
     print(f"speed-up: {steps / ours / ref_rate:.0f}x; final positions agree to {err:.1e} m")
-    suffix = f"_{args.method}" + ("_f32" if args.float32 else "") + (f"_{len(jax.devices())}dev" if len(jax.devices()) > 1 else "")
+    suffix = f"_{args.method}_unroll{args.unroll}" + ("_f32" if args.float32 else "") + (f"_{len(jax.devices())}dev" if len(jax.devices()) > 1 else "")
     write_json(f"bench_rollout_{jax.default_backend()}{suffix}.json", rows)
 
 

@@ -128,3 +128,13 @@ def test_batched_rollouts_equal_single_and_float32(insertion_model):
 def test_bad_gains():
     with pytest.raises(ValueError, match="alpha and beta"):
         default_gains(3, alpha=-1.0)
+
+
+def test_gradient_through_rollout_matches_finite_differences(insertion_model):
+    path = insertion_model.path
+    phase = min_jerk_phase(path.s_f, 0.5)
+    loss = lambda goal: jnp.sum(rollout(path, phase, path.start, goal).y ** 2)  # noqa: E731
+    grad = jax.grad(loss)(path.goal)
+    h = 1e-6
+    fd = jnp.stack([(loss(path.goal + h * e) - loss(path.goal - h * e)) / (2 * h) for e in jnp.eye(3)])
+    np.testing.assert_allclose(grad, fd, rtol=1e-6)  # central differences in float64: O(h^2) + rounding
