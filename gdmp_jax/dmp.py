@@ -93,19 +93,18 @@ def scaling(path: GeometricPath, start, goal, tol: float = 1e-9) -> jax.Array:
     -------
     eta : (..., d).
     """
+    if _validation.is_concrete(path.start, path.goal, start, goal):
+        wanted_np = _validation.as_finite("goal", goal) - _validation.as_finite("start", start)
+        bad = (np.abs(np.asarray(path.goal) - np.asarray(path.start)) <= tol) & (np.abs(wanted_np) > tol)
+        if np.any(bad):
+            index = tuple(np.argwhere(bad)[0])
+            raise ValueError(
+                f"goal - start = {wanted_np[index]:g} on axis {index[-1]}, "
+                f"but the demonstration has g_r = y_r(0) there: the scaling eta (eq. 9) is undefined"
+            )
     demo = path.goal - path.start
     wanted = jnp.asarray(goal) - jnp.asarray(start)
     degenerate = jnp.abs(demo) <= tol
-    if _validation.is_concrete(path, start, goal):
-        _validation.as_finite("start", start)
-        _validation.as_finite("goal", goal)
-        bad = np.asarray(degenerate & (jnp.abs(wanted) > tol))
-        if np.any(bad):
-            axis = int(np.argwhere(bad)[0][-1])
-            raise ValueError(
-                f"goal - start = {float(np.asarray(wanted).reshape(-1, wanted.shape[-1])[0, axis]):g} on axis {axis}, "
-                f"but the demonstration has g_r = y_r(0) there: the scaling eta (eq. 9) is undefined"
-            )
     return jnp.where(degenerate, 1.0, wanted / jnp.where(degenerate, 1.0, demo))
 
 

@@ -1,0 +1,339 @@
+"""Human-in-the-loop co-manipulation along a GDMP (Sect. 6-7): the closed loop and its metrics.
+
+One step of the loop (semi-implicit Euler, step ``dt``):
+
+1. the robot reports its hand position and velocity ``y_m, y_m'`` (:mod:`gdmp_jax.robots`);
+2. the human pushes ``F_h = K_h (x_h - y_m) + B_h (x_h' - y_m') + tremor``, toward an
+   intention ``x_h``: a fixed point (Fig. 11c, "stop at a point") or a point moving along the
+   scaled path at a chosen speed (Fig. 11a, b);
+3. the admittance phase (eq. 27) ``m s'' + b s' = F_r = y_eta*'(s)^T F_h``;
+4. the HIL transformation system (eq. 28), ``F_h`` entering as an acceleration;
+5. the robot receives the new ``y``.
+
+The ends of the path stop the phase without injecting energy: at ``s = 0`` or ``s = s_f`` an
+outward ``s''`` is set to 0, and after the step ``s`` is clamped with the outward part of
+``s'`` removed (an inelastic stop: kinetic energy ``m s'^2 / 2`` can only be taken out).
+
+Everything is a pure function of arrays: :func:`simulate` ``jit``s and ``vmap``s over
+:class:`LoopParams` (m, b, t0, tau, K_h, B_h, the task, tremor, seed). Metrics are accumulated
+in the scan carry, so memory is O(1) per loop unless ``record=True``.
+
+The passivity residual is ``max_t [S(t) - S(0) - int_0^t P_T dt]`` with the storage function
+(32), ``S = 1/2 e'^T e' + 1/2 e^T A B e + 1/2 m s'^2`` for ``e = y - g - E (y*(s) - g_r)``
+(eq. 30), and the port power ``P_T = y_m'^T F_h``. For the ideal robot (33)-(37) give
+``S' - P_T = -e'^T A e' - b s'^2 <= 0``, so the residual is 0 up to the integration error;
+with a delay it can grow.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from gdmp_jax import _validation
+from gdmp_jax.dmp import Gains, default_gains, scaling
+from gdmp_jax.path import GeometricPath, evaluate
+from gdmp_jax.robots import TrackingRobot
+
+__all__ = ["LoopParams", "LoopConfig", "LoopMetrics", "loop_params", "simulate", "validate_params"]
+
+
+class LoopParams(NamedTuple):
+    """Parameters of one closed loop; every field is an array, so a batch is a ``vmap`` away.
+
+    Attributes
+    ----------
+    m : admittance mass [kg] (> 0). b : admittance damping [N s/m] (> 0).
+    t0 : robot delay [s] (>= 0). tau : robot low-pass time constant [s] (>= 0, 0 = none).
+    k_h : human stiffness [N/m] (>= 0). b_h : human damping [N s/m] (>= 0).
+    target : (3,) the human's intended point (when ``speed == 0``) [m].
+    speed : speed of the intention along the path [m/s]; 0 means the fixed ``target``.
+    s_start : where the intention and the phase start along the path [m].
+    s_stop : where a moving intention stops (Fig. 11c with ``s_stop < s_f``; clipped to s_f) [m].
+    tremor : peak tremor force per axis [N] (8-12 Hz). seed : int, tremor seed.
+    """
+
+    m: jax.Array
+    b: jax.Array
+    t0: jax.Array
+    tau: jax.Array
+    k_h: jax.Array
+    b_h: jax.Array
+    target: jax.Array
+    speed: jax.Array
+    s_start: jax.Array
+    s_stop: jax.Array
+    tremor: jax.Array
+    seed: jax.Array
+
+
+class LoopConfig(NamedTuple):
+    """Static settings of :func:`simulate` (Python values, not traced).
+
+    Attributes
+    ----------
+    dt : step [s]. duration : simulated time [s]. max_delay : capacity of the delay line [s]
+        (every ``t0`` must be <= it). window : moving-average window of ``sdot_RMSD`` [s].
+    record : also return the trajectories. completion : fraction of ``s_f`` that counts as done.
+    force_floor : below this ``||F_h||`` [N] the direction cosine is not counted.
+    """
+
+    dt: float = 1e-3
+    duration: float = 10.0
+    max_delay: float = 0.05
+    window: float = 0.5
+    record: bool = False
+    completion: float = 0.99
+    force_floor: float = 0.1
+
+
+class LoopMetrics(NamedTuple):
+    """Metrics of one closed loop (Sect. 7.2); scalars unless recorded.
+
+    cos_theta_rms : rms of the cosine between F_h and the path tangent.
+    sdot_rmsd : rms of ``sdot`` minus its trailing moving average.
+    effort : mean ``||F_h||`` [N]. effort_lateral : mean ``||F_h|| - |F_r|`` [N].
+    tracking_error : mean ``||y - y_m||`` [m]. path_error_max : max distance of the hand from
+    the scaled path point ``y_ref(s)`` [m]. power_mean : mean ``P_r = F_r sdot`` [W].
+    completion_time : first time ``s >= completion s_f`` (``duration`` if never) [s].
+    sdot_tail_rms : rms of ``sdot`` over the last quarter of the run (oscillation) [m/s].
+    sdot_peak : max ``|sdot|`` [m/s]. passivity_residual : see the module docstring [J/kg].
+    s_final : the final phase [m]. finite : no NaN or inf anywhere in the run.
+    trajectory : dict of recorded arrays ``(n_steps, ...)`` or None.
+    """
+
+    cos_theta_rms: jax.Array
+    sdot_rmsd: jax.Array
+    effort: jax.Array
+    effort_lateral: jax.Array
+    tracking_error: jax.Array
+    path_error_max: jax.Array
+    power_mean: jax.Array
+    completion_time: jax.Array
+    sdot_tail_rms: jax.Array
+    sdot_peak: jax.Array
+    passivity_residual: jax.Array
+    s_final: jax.Array
+    finite: jax.Array
+    trajectory: dict | None
+
+
+def loop_params(
+    path: GeometricPath,
+    m=2.0,
+    b=17.0,
+    t0=0.0,
+    tau=0.0,
+    k_h=300.0,
+    b_h=10.0,
+    target=None,
+    speed=0.0,
+    s_start=0.0,
+    s_stop=None,
+    tremor=0.0,
+    seed=0,
+) -> LoopParams:
+    """Build (and broadcast to one batch shape) the parameters of closed loops.
+
+    ``target`` defaults to the path's goal, ``s_stop`` to ``s_f``. Scalars and arrays broadcast together; the result
+    has leading batch shape equal to the broadcast shape (``target`` gets a trailing ``(3,)``).
+    """
+    target = path.goal if target is None else target
+    s_stop = path.s_f if s_stop is None else s_stop
+    scalars = dict(m=m, b=b, t0=t0, tau=tau, k_h=k_h, b_h=b_h, speed=speed, s_start=s_start, s_stop=s_stop, tremor=tremor)
+    target = jnp.asarray(target, dtype=path.weights.dtype)
+    shape = jnp.broadcast_shapes(*(jnp.shape(v) for v in scalars.values()), jnp.shape(seed), target.shape[:-1])
+    out = {k: jnp.broadcast_to(jnp.asarray(v, dtype=path.weights.dtype), shape) for k, v in scalars.items()}
+    return LoopParams(
+        target=jnp.broadcast_to(target, shape + (3,)),
+        seed=jnp.broadcast_to(jnp.asarray(seed, dtype=jnp.int32), shape),
+        **out,
+    )
+
+
+def validate_params(params: LoopParams, config: LoopConfig) -> None:
+    """Host-side checks of a (batch of) loop parameters; ``ValueError`` naming the argument."""
+    _validation.positive("m", params.m)
+    _validation.positive("b", params.b)
+    for name in ("t0", "tau", "k_h", "b_h", "speed", "tremor"):
+        _validation.positive(name, getattr(params, name), allow_zero=True)
+    _validation.as_finite("target", params.target)
+    _validation.positive("dt", config.dt)
+    _validation.positive("duration", config.duration)
+    t0_max = float(np.max(np.asarray(params.t0)))
+    if t0_max > config.max_delay + 1e-12:
+        raise ValueError(f"t0={t0_max:g} exceeds max_delay={config.max_delay:g}: raise LoopConfig.max_delay")
+    t0 = np.asarray(params.t0)
+    inexact = (t0 > 0) & (np.abs(t0 / config.dt - np.round(t0 / config.dt)) > 1e-6)
+    if np.any(t0 > 0) and (config.dt > np.min(t0[t0 > 0]) or np.any(inexact)):
+        raise ValueError(
+            f"dt={config.dt:g} is too coarse for t0={float(np.min(t0[t0 > 0])):g}: the delay must be a whole "
+            "number (>= 1) of steps"
+        )
+    tau = np.asarray(params.tau)
+    if np.any((tau > 0) & (tau < config.dt)):
+        raise ValueError(f"tau must be 0 or >= dt={config.dt:g}, got {float(np.min(tau[tau > 0])):g}")
+    if config.window <= 0 or config.window >= config.duration:
+        raise ValueError(f"window={config.window:g} must be > 0 and shorter than the run ({config.duration:g} s)")
+
+
+def _tremor_force(params: LoopParams, t):
+    """Sum of three sinusoids per axis (8, 10, 12 Hz) with seeded phases, peak ``tremor``."""
+    phases = jax.random.uniform(jax.random.key(params.seed), (3, 3), maxval=2 * jnp.pi, dtype=t.dtype)
+    freqs = jnp.array([8.0, 10.0, 12.0], dtype=t.dtype)
+    wave = jnp.sum(jnp.sin(2 * jnp.pi * freqs[:, None] * t + phases), axis=0) / 3.0
+    return params.tremor * wave
+
+
+def simulate(
+    path: GeometricPath,
+    params: LoopParams,
+    config: LoopConfig = LoopConfig(),
+    *,
+    gains: Gains | None = None,
+    start=None,
+    goal=None,
+) -> LoopMetrics:
+    """Run one human-in-the-loop closed loop and return its metrics (``vmap`` for batches).
+
+    Parameters
+    ----------
+    path : GeometricPath. params : LoopParams of ONE loop (scalar fields, ``target (3,)``).
+    config : LoopConfig (static). gains : TS gains (default alpha = 40, beta = 10).
+    start, goal : the scaled task (default: the demonstrated one, eta = 1).
+
+    Returns
+    -------
+    LoopMetrics.
+
+    Raises
+    ------
+    ValueError
+        For concrete parameters out of range (see :func:`validate_params`).
+    """
+    if _validation.is_concrete(params):
+        validate_params(params, config)
+    dtype = path.weights.dtype
+    gains = default_gains(3) if gains is None else gains
+    start = path.start if start is None else jnp.asarray(start, dtype)
+    goal = path.goal if goal is None else jnp.asarray(goal, dtype)
+    eta = scaling(path, start, goal)
+    a, ab = gains.alpha, gains.alpha * gains.beta
+    dt = jnp.asarray(config.dt, dtype)
+    n_steps = int(round(config.duration / config.dt))
+    window = max(1, int(round(config.window / config.dt)))
+    tail_from = n_steps - n_steps // 4
+    s_f = path.s_f
+    robot = TrackingRobot(config.max_delay, config.dt)
+
+    def scaled(s, order):
+        vals = evaluate(path, s, order=order)
+        return (goal + eta * (vals[0] - path.goal),) + tuple(eta * v for v in vals[1:])
+
+    def intention(t):
+        s_end = jnp.clip(params.s_stop, 0.0, s_f)
+        s_h = jnp.minimum(params.s_start + params.speed * t, s_end)
+        point, slope = scaled(s_h, 1)
+        moving = params.speed > 0
+        ds_h = jnp.where(s_h < s_end, params.speed, 0.0)
+        return jnp.where(moving, point, params.target), jnp.where(moving, slope * ds_h, 0.0)
+
+    def storage(s, sdot, y, ydot):
+        y_ref, dy_ref = scaled(s, 1)
+        e, edot = y - y_ref, ydot - dy_ref * sdot
+        return 0.5 * edot @ edot + 0.5 * e @ (ab * e) + 0.5 * params.m * sdot**2
+
+    s0 = jnp.clip(params.s_start, 0.0, s_f)
+    y0 = scaled(s0, 0)[0]
+    zero3 = jnp.zeros(3, dtype)
+    robot_state = robot.init(y0, params)
+    init = dict(
+        s=s0, sdot=jnp.zeros((), dtype), y=y0, ydot=zero3, robot=robot_state,
+        sdot_hist=jnp.zeros(window, dtype), sdot_sum=jnp.zeros((), dtype),
+        energy_in=jnp.zeros((), dtype), s_init=storage(s0, 0.0, y0, zero3),
+        acc=dict(
+            cos2=jnp.zeros((), dtype), cos_n=jnp.zeros((), dtype), rmsd2=jnp.zeros((), dtype),
+            effort=jnp.zeros((), dtype), lateral=jnp.zeros((), dtype), track=jnp.zeros((), dtype),
+            path_err=jnp.zeros((), dtype), power=jnp.zeros((), dtype), done=jnp.asarray(config.duration, dtype),
+            tail2=jnp.zeros((), dtype), peak=jnp.zeros((), dtype), residual=jnp.zeros((), dtype),
+            finite=jnp.asarray(True),
+        ),
+    )
+
+    def step(c, k):
+        t = k * dt
+        y_m, ydot_m = robot.output(c["robot"], params)
+        x_h, xdot_h = intention(t)
+        force = params.k_h * (x_h - y_m) + params.b_h * (xdot_h - ydot_m) + _tremor_force(params, t)
+        y_ref, dy, ddy = scaled(c["s"], 2)
+        f_r = dy @ force
+        sdot = c["sdot"]
+        sddot = (f_r - params.b * sdot) / params.m
+        blocked = ((c["s"] >= s_f) & (sddot > 0) & (sdot >= 0)) | ((c["s"] <= 0) & (sddot < 0) & (sdot <= 0))
+        sddot = jnp.where(blocked, 0.0, sddot)
+        # Eq. (28): y'' = A B (g - y) - A y' + E[y*'' s'^2 + y*' s'' + A y*' s' + A B (y* - g_r)] + F_h,
+        # written with the scaled path y_ref = g + E (y* - g_r) and its s-derivatives dy, ddy.
+        yddot = ab * (y_ref - c["y"]) + a * (dy * sdot - c["ydot"]) + ddy * sdot**2 + dy * sddot + force
+        new_sdot = sdot + dt * sddot
+        new_s = c["s"] + dt * new_sdot
+        hit_end, hit_start = new_s > s_f, new_s < 0
+        new_sdot = jnp.where(hit_end, jnp.minimum(new_sdot, 0.0), jnp.where(hit_start, jnp.maximum(new_sdot, 0.0), new_sdot))
+        new_s = jnp.clip(new_s, 0.0, s_f)
+        new_ydot = c["ydot"] + dt * yddot
+        new_y = c["y"] + dt * new_ydot
+        new_robot = robot.step(c["robot"], params, new_y, new_ydot)
+
+        # Metrics.
+        norm_f = jnp.linalg.norm(force)
+        tangent = dy / jnp.maximum(jnp.linalg.norm(dy), 1e-12)
+        counted = norm_f > config.force_floor
+        cos = jnp.where(counted, tangent @ force / jnp.where(counted, norm_f, 1.0), 0.0)
+        slot = k % window
+        hist = c["sdot_hist"].at[slot].set(new_sdot)
+        sdot_sum = c["sdot_sum"] + new_sdot - c["sdot_hist"][slot]
+        average = sdot_sum / jnp.minimum(k + 1, window)
+        energy_in = c["energy_in"] + dt * (ydot_m @ force)
+        residual = storage(new_s, new_sdot, new_y, new_ydot) - c["s_init"] - energy_in
+        acc = c["acc"]
+        in_tail = k >= tail_from
+        acc = dict(
+            cos2=acc["cos2"] + cos**2, cos_n=acc["cos_n"] + counted, rmsd2=acc["rmsd2"] + (new_sdot - average) ** 2,
+            effort=acc["effort"] + norm_f, lateral=acc["lateral"] + norm_f - jnp.abs(f_r),
+            track=acc["track"] + jnp.linalg.norm(c["y"] - y_m),
+            path_err=jnp.maximum(acc["path_err"], jnp.linalg.norm(y_m - y_ref)),
+            power=acc["power"] + f_r * sdot,
+            done=jnp.where((acc["done"] >= config.duration) & (new_s >= config.completion * s_f), t + dt, acc["done"]),
+            tail2=acc["tail2"] + jnp.where(in_tail, new_sdot**2, 0.0), peak=jnp.maximum(acc["peak"], jnp.abs(new_sdot)),
+            residual=jnp.maximum(acc["residual"], residual),
+            finite=acc["finite"] & jnp.all(jnp.isfinite(new_y)) & jnp.isfinite(new_sdot),
+        )
+        carry = dict(s=new_s, sdot=new_sdot, y=new_y, ydot=new_ydot, robot=new_robot, sdot_hist=hist,
+                     sdot_sum=sdot_sum, energy_in=energy_in, s_init=c["s_init"], acc=acc)
+        record = None
+        if config.record:
+            record = dict(t=t + dt, s=new_s, sdot=new_sdot, y=new_y, y_m=y_m, force=force, f_r=f_r, power=f_r * sdot,
+                          residual=residual)
+        return carry, record
+
+    final, trajectory = jax.lax.scan(step, init, jnp.arange(n_steps))
+    acc = final["acc"]
+    n = jnp.asarray(n_steps, dtype)
+    return LoopMetrics(
+        cos_theta_rms=jnp.sqrt(acc["cos2"] / jnp.maximum(acc["cos_n"], 1.0)),
+        sdot_rmsd=jnp.sqrt(acc["rmsd2"] / n),
+        effort=acc["effort"] / n,
+        effort_lateral=acc["lateral"] / n,
+        tracking_error=acc["track"] / n,
+        path_error_max=acc["path_err"],
+        power_mean=acc["power"] / n,
+        completion_time=acc["done"],
+        sdot_tail_rms=jnp.sqrt(acc["tail2"] / (n_steps - tail_from)),
+        sdot_peak=acc["peak"],
+        passivity_residual=acc["residual"],
+        s_final=final["s"],
+        finite=acc["finite"],
+        trajectory=trajectory,
+    )
