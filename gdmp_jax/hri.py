@@ -36,7 +36,7 @@ import numpy as np
 from gdmp_jax import _validation
 from gdmp_jax.dmp import Gains, default_gains, scaling
 from gdmp_jax.path import GeometricPath, evaluate
-from gdmp_jax.robots import TrackingRobot
+from gdmp_jax.robot.tracking import TrackingRobot
 
 __all__ = ["LoopParams", "LoopConfig", "LoopMetrics", "loop_params", "simulate", "validate_params"]
 
@@ -196,6 +196,7 @@ def simulate(
     gains: Gains | None = None,
     start=None,
     goal=None,
+    robot=None,
 ) -> LoopMetrics:
     """Run one human-in-the-loop closed loop and return its metrics (``vmap`` for batches).
 
@@ -204,6 +205,8 @@ def simulate(
     path : GeometricPath. params : LoopParams of ONE loop (scalar fields, ``target (3,)``).
     config : LoopConfig (static). gains : TS gains (default alpha = 40, beta = 10).
     start, goal : the scaled task (default: the demonstrated one, eta = 1).
+    robot : a robot model (:mod:`gdmp_jax.robot`); default
+        ``TrackingRobot(config.max_delay, config.dt)`` (ideal, delayed or low-pass by ``params``).
 
     Returns
     -------
@@ -227,7 +230,7 @@ def simulate(
     window = max(1, int(round(config.window / config.dt)))
     tail_from = n_steps - n_steps // 4
     s_f = path.s_f
-    robot = TrackingRobot(config.max_delay, config.dt)
+    robot = TrackingRobot(config.max_delay, config.dt) if robot is None else robot
 
     def scaled(s, order):
         vals = evaluate(path, s, order=order)
@@ -284,7 +287,7 @@ def simulate(
         new_s = jnp.clip(new_s, 0.0, s_f)
         new_ydot = c["ydot"] + dt * yddot
         new_y = c["y"] + dt * new_ydot
-        new_robot = robot.step(c["robot"], params, new_y, new_ydot)
+        new_robot = robot.step(c["robot"], params, new_y, new_ydot, force)
 
         # Metrics.
         norm_f = jnp.linalg.norm(force)

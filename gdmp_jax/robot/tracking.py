@@ -1,13 +1,13 @@
 """Robot models that track the GDMP output ``y(t)``, one interface for all.
 
 A robot has ``init(y0, params) -> state``, ``output(state, params) -> (y_m, y_m')`` and
-``step(state, params, y, y') -> state``; ``params`` is the loop's
+``step(state, params, y, y', F_h) -> state``; ``params`` is the loop's
 :class:`~gdmp_jax.hri.LoopParams` (its ``t0`` and ``tau`` fields), so every robot parameter
 is an array and vmaps.
 
 :class:`TrackingRobot` is ideal tracking (``t0 = tau = 0``), a pure delay ``t0`` (a ring buffer
 in the scan carry, whole steps), a first-order low-pass ``tau`` (exact discretisation), or
-the delay followed by the low-pass. The MuJoCo Panda follows in :mod:`gdmp_jax.robot`.
+the delay followed by the low-pass. The MuJoCo Panda in MJX is :class:`gdmp_jax.robot.panda.PandaRobot`.
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ __all__ = ["TrackingRobot"]
 
 
 class TrackingRobot:
-    """Delay line of capacity ``max_delay`` followed by a first-order low-pass.
+    """Delay line of capacity ``max_delay`` followed by a first-order low-pass (ignores ``F_h``).
 
     Parameters
     ----------
@@ -38,7 +38,7 @@ class TrackingRobot:
     def output(self, state, params):
         return state["y_m"], state["v_m"]
 
-    def step(self, state, params, y, ydot):
+    def step(self, state, params, y, ydot, force):
         index = (state["index"] + 1) % self.capacity
         buf_y = state["y"].at[index].set(y)
         buf_v = state["v"].at[index].set(ydot)

@@ -1,0 +1,177 @@
+"""The Franka Emika Panda: model file, kinematics in pure JAX, IK, and the MJX tracking robot.
+
+Kinematics: modified DH (Craig), ``T_i = Dx(a_i) Rx(alpha_i) Dz(d_i) Rz(q_i)``, then the flange
+(``d = 0.107``) and the hand's tool centre point (0.1034 m along z, rotated -pi/4 about z);
+the parameters of facts.md §3. ``panda.xml`` is written from the same numbers, and the tests
+check these functions against MuJoCo's own kinematics of that file.
+
+:class:`PandaRobot` is the co-manipulation robot of :mod:`gdmp_jax.hri` in MJX: each step a
+damped least-squares differential IK turns the GDMP output ``y`` into joint targets for the
+position actuators (kp, kv of facts.md §3), and the human force is applied at the TCP through
+``xfrc_applied`` (force at the hand body plus the moment of the TCP offset).
+"""
+
+from __future__ import annotations
+
+import os
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from gdmp_jax._validation import is_concrete
+
+__all__ = [
+    "MODEL_PATH",
+    "HOME",
+    "Q_MIN",
+    "Q_MAX",
+    "QDOT_MAX",
+    "QDDOT_MAX",
+    "tcp_pose",
+    "tcp_jacobian",
+    "inverse_kinematics",
+    "PandaRobot",
+]
+
+MODEL_PATH = os.path.join(os.path.dirname(os.path.abspath(__file__)), "panda.xml")
+HOME = np.array([0.0, -np.pi / 4, 0.0, -3 * np.pi / 4, 0.0, np.pi / 2, np.pi / 4])
+Q_MIN = np.array([-2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973])
+Q_MAX = np.array([2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973])
+QDOT_MAX = np.array([2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61])
+QDDOT_MAX = np.array([15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0])
+_A = np.array([0.0, 0.0, 0.0, 0.0825, -0.0825, 0.0, 0.088])
+_D = np.array([0.333, 0.0, 0.316, 0.0, 0.384, 0.0, 0.0])
+_ALPHA = np.array([0.0, -np.pi / 2, np.pi / 2, np.pi / 2, -np.pi / 2, np.pi / 2, np.pi / 2])
+_FLANGE, _TCP = 0.107, 0.1034
+#: The fixed tool orientation of the authors' IK targets (hand pointing down).
+DOWN = np.diag([1.0, -1.0, -1.0])
+
+
+def tcp_pose(q):
+    """TCP position ``(3,)`` and rotation ``(3, 3)`` for joint angles ``q (7,)`` (vmap for batches)."""
+    dtype = q.dtype
+    rot = jnp.eye(3, dtype=dtype)
+    pos = jnp.zeros(3, dtype=dtype)
+    for i in range(7):
+        ca, sa = np.cos(_ALPHA[i]), np.sin(_ALPHA[i])
+        cq, sq = jnp.cos(q[i]), jnp.sin(q[i])
+        # Dx(a) Rx(alpha) Dz(d) Rz(q): origin a x + d Rx(alpha) z; rotation Rx(alpha) Rz(q).
+        pos = pos + rot @ jnp.array([_A[i], -sa * _D[i], ca * _D[i]], dtype=dtype)
+        rx = jnp.array([[1, 0, 0], [0, ca, -sa], [0, sa, ca]], dtype=dtype)
+        rz = jnp.stack([jnp.stack([cq, -sq, 0 * cq]), jnp.stack([sq, cq, 0 * cq]), jnp.array([0, 0, 1], dtype=dtype)])
+        rot = rot @ rx @ rz
+    c, s = np.cos(-np.pi / 4), np.sin(-np.pi / 4)
+    pos = pos + rot[:, 2] * (_FLANGE + _TCP)
+    rot = rot @ jnp.array([[c, -s, 0], [s, c, 0], [0, 0, 1]], dtype=dtype)
+    return pos, rot
+
+
+def tcp_jacobian(q):
+    """Position Jacobian ``d p_tcp / d q``, shape ``(3, 7)``."""
+    return jax.jacfwd(lambda x: tcp_pose(x)[0])(q)
+
+
+def _orientation_error(rot, target):
+    """Rotation-vector-like error ``1/2 sum_i r_i x t_i`` (zero when ``rot == target``), shape (3,)."""
+    return 0.5 * jnp.sum(jnp.cross(rot.T, target.T), axis=0)
+
+
+def _ik_step(q, position, rotation, damping, weight):
+    """One damped Gauss-Newton step on the pose residual; joints clipped to their limits."""
+
+    def residual(x):
+        pos, rot = tcp_pose(x)
+        return jnp.concatenate([pos - position, weight * _orientation_error(rot, rotation)])
+
+    err = residual(q)
+    jac = jax.jacfwd(residual)(q)
+    step = jac.T @ jnp.linalg.solve(jac @ jac.T + damping**2 * jnp.eye(6, dtype=q.dtype), err)
+    return jnp.clip(q - step, Q_MIN, Q_MAX), jnp.linalg.norm(err)
+
+
+def inverse_kinematics(positions, q_start=HOME, rotation=DOWN, iterations: int = 100, tol: float = 1e-6):
+    """Damped least-squares IK along a sequence of TCP positions, warm-started sample to sample.
+
+    Parameters
+    ----------
+    positions : (n, 3) TCP targets [m] (e.g. the scaled spatial samples ``eta y_Delta,k``).
+    q_start : (7,) initial guess for the first target (default the home pose of facts.md §2).
+    rotation : (3, 3) fixed TCP orientation (default ``diag(1, -1, -1)``, pointing down).
+    iterations : Gauss-Newton iterations per target. tol : position/orientation residual [m].
+
+    Returns
+    -------
+    q : (n, 7) joint angles within the joint limits. residual : (n,) final pose error.
+
+    Raises
+    ------
+    ValueError
+        A target is out of reach: the message gives its index and residual.
+    """
+    positions = jnp.asarray(positions, dtype=float)
+    rotation = jnp.asarray(rotation, dtype=float)
+
+    def solve(q, target):
+        def body(_, state):
+            return _ik_step(state[0], target, rotation, 1e-3, 0.3)
+
+        q, _ = jax.lax.fori_loop(0, iterations, body, (q, jnp.asarray(np.inf)))
+        _, res = _ik_step(q, target, rotation, 1e-3, 0.3)
+        return q, (q, res)
+
+    _, (q, residual) = jax.lax.scan(solve, jnp.asarray(q_start, dtype=float), positions)
+    if is_concrete(positions):
+        bad = np.flatnonzero(np.asarray(residual) > tol)
+        if bad.size:
+            k = int(bad[0])
+            raise ValueError(
+                f"IK target {k} at {np.asarray(positions[k]).round(4).tolist()} is out of reach: residual {float(residual[k]):.3g}"
+            )
+    return q, residual
+
+
+class PandaRobot:
+    """The Panda in MJX following ``y(t)`` through differential IK and its position actuators.
+
+    Parameters
+    ----------
+    dt : control step [s]; the MuJoCo model steps once per control step at this timestep.
+    q0 : (7,) initial joints whose TCP is the loop's initial ``y`` (see :func:`inverse_kinematics`).
+    gain : differential-IK gain per step (1 = move the target fully onto ``y`` each step).
+    """
+
+    def __init__(self, dt: float, q0, gain: float = 1.0):
+        import mujoco
+        from mujoco import mjx
+
+        self._mjx = mjx
+        model = mujoco.MjModel.from_xml_path(MODEL_PATH)
+        model.opt.timestep = dt
+        model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)  # free space
+        self.model = mjx.put_model(model)
+        self.hand = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "hand")
+        self.q0 = jnp.asarray(q0)
+        self.gain = gain
+
+    def init(self, y0, params):
+        data = self._mjx.make_data(self.model)
+        data = data.replace(qpos=self.q0.astype(data.qpos.dtype), ctrl=self.q0.astype(data.ctrl.dtype))
+        return self._mjx.forward(self.model, data)
+
+    def output(self, data, params):
+        q = data.qpos
+        pos, _ = tcp_pose(q)
+        return pos, tcp_jacobian(q) @ data.qvel
+
+    def step(self, data, params, y, ydot, force):
+        q = data.qpos
+        pos, _ = tcp_pose(q)
+        jac = tcp_jacobian(q)
+        dls = jac.T @ jnp.linalg.solve(jac @ jac.T + 1e-4 * jnp.eye(3, dtype=q.dtype), jnp.eye(3, dtype=q.dtype))
+        null = jnp.eye(7, dtype=q.dtype) - dls @ jac
+        target = q + self.gain * dls @ (y - pos) + null @ (0.05 * (jnp.asarray(HOME, q.dtype) - q))
+        moment = jnp.cross(pos - data.xipos[self.hand], force)
+        xfrc = data.xfrc_applied.at[self.hand].set(jnp.concatenate([force, moment]).astype(data.xfrc_applied.dtype))
+        data = data.replace(ctrl=target.astype(data.ctrl.dtype), xfrc_applied=xfrc)
+        return self._mjx.step(self.model, data)
