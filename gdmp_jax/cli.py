@@ -76,6 +76,31 @@ def _cmd_reproduce(args) -> dict:
     return {"output": args.output, "steps": int(traj.t.shape[0]), "duration_s": float(traj.t[-1] - traj.t[0])}
 
 
+def _demo_comanipulation(path, out_dir, figures) -> dict:
+    """A stable and an oscillating co-manipulation loop (delay 20 ms) and a margin map."""
+    import jax
+
+    from gdmp_jax.hri import LoopConfig, loop_params, simulate
+    from gdmp_jax.plots import plot_loop_traces, plot_maps
+    from gdmp_jax.stability import margins
+    from gdmp_jax.sweep import margin_map
+
+    config = LoopConfig(duration=6.0, record=True)
+    run = jax.jit(lambda p: simulate(path, p, config))
+    traces, result = {}, {}
+    for label, (m, b) in {"m=2, b=17": (2.0, 17.0), "m=0.2, b=1.7": (0.2, 1.7)}.items():
+        out = run(loop_params(path, m=m, b=b, t0=0.02, k_h=500.0, b_h=10.0, speed=0.15, s_stop=0.3))
+        traces[label] = out.trajectory
+        result[label] = {"phase_margin_deg": float(margins(m, b, 0.02, 500.0, 10.0).phase_margin),
+                         "sdot_tail_rms": float(out.sdot_tail_rms), "effort_N": float(out.effort)}
+    figures.append(plot_loop_traces(traces, os.path.join(out_dir, "comanipulation.png")))
+    grid = {"m": np.linspace(0.2, 4, 100), "b": np.linspace(1.7, 34, 100), "t0": [0.0, 0.01, 0.02], "k_h": [500.0], "b_h": [10.0]}
+    pm = margin_map(grid)
+    figures.append(plot_maps(pm, "phase_margin", os.path.join(out_dir, "phase_margin.png"),
+                             overlay={"values": pm["phase_margin"], "level": 0.0, "label": "PM = 0"}))
+    return result
+
+
 def _cmd_demo(args) -> dict:
     from gdmp_jax.demos import make_demo
     from gdmp_jax.io import fit_model, save_model
@@ -94,8 +119,10 @@ def _cmd_demo(args) -> dict:
     ]
     adaptation = spatial_adaptation(model)
     figures.append(plot_spatial_adaptation(adaptation, os.path.join(args.out, "spatial_adaptation.png")))
+    comanipulation = _demo_comanipulation(model.path, args.out, figures)
     summary = {
         "demo": {"kind": args.kind, "samples": int(demo.t.shape[0]), "duration_s": float(demo.t[-1])},
+        "comanipulation": comanipulation,
         "fit": {"delta": args.delta, **_quality_json(model.path, model.samples)},
         "reproduction": adaptation.metrics,
         "figures": figures,
@@ -105,6 +132,66 @@ def _cmd_demo(args) -> dict:
         json.dump(summary, fh, indent=2)
     print(f"wrote {len(figures)} figures, model.npz and summary.json to {os.path.abspath(args.out)}", file=sys.stderr)
     return summary
+
+
+def _cmd_margin(args) -> dict:
+    from gdmp_jax.stability import margins
+
+    r = margins(args.m, args.b, args.t0, args.kh, args.bh)
+    return {
+        "m": args.m, "b": args.b, "t0": args.t0, "k_h": args.kh, "b_h": args.bh,
+        "phase_margin_deg": float(r.phase_margin),
+        "phase_margin_no_delay_deg": float(r.phase_margin_no_delay),
+        "crossover_rad_s": float(r.crossover),
+        "delay_margin_s": float(r.delay_margin),
+    }
+
+
+def _axis(name: str, values) -> list:
+    """``LO HI N`` (a linspace) or a single value."""
+    if len(values) == 1:
+        return [values[0]]
+    if len(values) == 3 and float(values[2]).is_integer() and values[2] >= 1:
+        return np.linspace(values[0], values[1], int(values[2])).tolist()
+    raise ValueError(f"--{name} takes one value or LO HI N, got {values}")
+
+
+def _cmd_sweep(args) -> dict:
+    from gdmp_jax.demos import make_demo
+    from gdmp_jax.hri import LoopConfig
+    from gdmp_jax.io import fit_model, load_model
+    from gdmp_jax.plots import plot_maps
+    from gdmp_jax.sweep import margin_map, sweep_loops, write_csv
+
+    os.makedirs(args.out, exist_ok=True)
+    if args.model:
+        path = load_model(args.model).path
+    else:
+        demo = make_demo("insertion")
+        path = fit_model(demo.t, demo.y, 0.006).path
+    grid = {"m": _axis("m", args.m), "b": _axis("b", args.b), "t0": _axis("t0", args.t0),
+            "k_h": _axis("kh", args.kh), "b_h": _axis("bh", args.bh)}
+    s_stop = args.stop_at * float(path.s_f) if args.task == "stop" else float(path.s_f)
+    config = LoopConfig(duration=args.duration, dt=args.dt, max_delay=max(0.05, max(grid["t0"])))
+    robot = None
+    if args.robot == "panda":
+        from gdmp_jax.robot.panda import PandaRobot, inverse_kinematics
+
+        q0, _ = inverse_kinematics(path.start[None])
+        robot = PandaRobot(args.dt, q0[0])
+    result = sweep_loops(path, grid, config, fixed=dict(speed=args.speed, s_stop=s_stop, tremor=args.tremor), robot=robot)
+    result.update({k: v for k, v in margin_map(grid).items() if k != "axes"})
+    files = [write_csv(os.path.join(args.out, "sweep.csv"), result)]
+    np.savez(os.path.join(args.out, "sweep.npz"), **{k: v for k, v in result.items() if k != "axes"},
+             **{f"axis_{k}": np.asarray(v) for k, v in result["axes"].items()})
+    files.append(os.path.join(args.out, "sweep.npz"))
+    if len(grid["m"]) > 1 and len(grid["b"]) > 1:
+        for metric in ("cos_theta_rms", "sdot_rmsd", "phase_margin"):
+            files.append(plot_maps(result, metric, os.path.join(args.out, f"map_{metric}.png")))
+    n = int(np.prod([len(v) for v in grid.values()]))
+    print(f"wrote {len(files)} files to {os.path.abspath(args.out)}", file=sys.stderr)
+    return {"loops": n, "robot": args.robot, "task": args.task, "files": files,
+            "all_finite": bool(np.all(result["finite"]))}
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -140,6 +227,32 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--dt", type=float, default=1e-3, help="time step [s] (default 0.001)")
     p.add_argument("-o", "--output", required=True, help="output CSV: t,x,y,z, velocities, accelerations")
     p.set_defaults(run=_cmd_reproduce)
+
+    p = sub.add_parser("margin", help="phase margin, delay margin and crossover of the HIL loop (eq. 41)")
+    p.add_argument("--m", type=float, required=True, help="admittance mass [kg]")
+    p.add_argument("--b", type=float, required=True, help="admittance damping [N s/m]")
+    p.add_argument("--t0", type=float, default=0.0, help="robot delay [s]")
+    p.add_argument("--kh", type=float, default=300.0, help="human stiffness [N/m]")
+    p.add_argument("--bh", type=float, default=10.0, help="human damping [N s/m]")
+    p.set_defaults(run=_cmd_margin)
+
+    p = sub.add_parser("sweep", help="batched closed loops over a parameter grid: maps (PNG) and metrics (CSV/NPZ)")
+    axis = dict(type=float, nargs="+", metavar="V")
+    p.add_argument("--m", default=[0.2, 4, 10], help="mass: a value or LO HI N (default 0.2 4 10)", **axis)
+    p.add_argument("--b", default=[1.7, 34, 10], help="damping: a value or LO HI N (default 1.7 34 10)", **axis)
+    p.add_argument("--t0", default=[0.0], help="delay [s]: a value or LO HI N", **axis)
+    p.add_argument("--kh", default=[300.0], help="human stiffness [N/m]: a value or LO HI N", **axis)
+    p.add_argument("--bh", default=[10.0], help="human damping [N s/m]: a value or LO HI N", **axis)
+    p.add_argument("--robot", default="ideal", choices=["ideal", "panda"], help="pure-JAX tracking (delay t0) or the MJX Panda")
+    p.add_argument("--task", default="guide", choices=["guide", "stop"], help="guide along the path, or stop at a point")
+    p.add_argument("--stop-at", type=float, default=0.5, help="where the stop task stops, as a fraction of s_f")
+    p.add_argument("--speed", type=float, default=0.15, help="speed of the human's intention [m/s]")
+    p.add_argument("--tremor", type=float, default=0.0, help="peak tremor force [N]")
+    p.add_argument("--duration", type=float, default=8.0, help="simulated time [s]")
+    p.add_argument("--dt", type=float, default=1e-3, help="step [s]")
+    p.add_argument("--model", help="model file (default: the embedded insertion demonstration)")
+    p.add_argument("--out", default="gdmp_sweep", help="output folder")
+    p.set_defaults(run=_cmd_sweep)
     return parser
 
 

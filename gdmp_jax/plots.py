@@ -11,7 +11,7 @@ import numpy as np  # noqa: E402
 
 from gdmp_jax.path import evaluate  # noqa: E402
 
-__all__ = ["plot_spatial_sampling", "plot_spatial_adaptation"]
+__all__ = ["plot_spatial_sampling", "plot_spatial_adaptation", "plot_maps", "plot_loop_traces", "plot_nyquist"]
 
 
 def _valid(samples):
@@ -85,6 +85,81 @@ def plot_spatial_adaptation(adaptation, filename) -> str:
             )
         ax.set(title=title, xlabel="x [m]", ylabel="y [m]", zlabel="z [m]")
         ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(filename, dpi=110)
+    plt.close(fig)
+    return str(filename)
+
+
+def plot_maps(result: dict, metric: str, filename, overlay: dict | None = None, title: str | None = None, cmap="viridis") -> str:
+    """Maps of ``result[metric]`` over (m, b), one panel per combination of the other axes.
+
+    Parameters
+    ----------
+    result : output of :func:`gdmp_jax.sweep.sweep_loops` or :func:`gdmp_jax.sweep.margin_map`,
+        whose first two axes are ``m`` and ``b``.
+    overlay : optional ``{"values": array of the same grid, "level": float, "label": str}``
+        drawn as a contour line over each panel (e.g. the time-domain oscillation boundary).
+    """
+    import itertools
+
+    axes = result["axes"]
+    names = list(axes)
+    if names[:2] != ["m", "b"]:
+        raise ValueError(f"the first two grid axes must be m and b, got {names[:2]}")
+    rest = names[2:]
+    combos = list(itertools.product(*(range(len(axes[k])) for k in rest)))
+    cols = min(len(combos), 4)
+    rows = -(-len(combos) // cols)
+    fig, panels = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.6 * rows), squeeze=False)
+    values = np.asarray(result[metric], dtype=float)
+    finite = values[np.isfinite(values)]
+    vmin, vmax = (np.percentile(finite, 1), np.percentile(finite, 99)) if finite.size else (0, 1)
+    for ax, combo in zip(panels.ravel(), combos):
+        index = (slice(None), slice(None)) + tuple(combo)
+        mesh = ax.pcolormesh(axes["m"], axes["b"], values[index].T, shading="auto", vmin=vmin, vmax=vmax, cmap=cmap)
+        if overlay is not None:
+            ov = np.asarray(overlay["values"], dtype=float)[index].T
+            if np.nanmin(ov) < overlay["level"] < np.nanmax(ov):
+                ax.contour(axes["m"], axes["b"], ov, levels=[overlay["level"]], colors="w", linewidths=1.5)
+        label = ", ".join(f"{k}={axes[k][i]:g}" for k, i in zip(rest, combo))
+        ax.set(xlabel="m [kg]", ylabel="b [N s/m]", title=label)
+        fig.colorbar(mesh, ax=ax)
+    for ax in panels.ravel()[len(combos):]:
+        ax.axis("off")
+    fig.suptitle(title or metric + ("" if overlay is None else f" (white: {overlay['label']})"))
+    fig.tight_layout()
+    fig.savefig(filename, dpi=100)
+    plt.close(fig)
+    return str(filename)
+
+
+def plot_loop_traces(traces: dict, filename) -> str:
+    """Fig. 13: ``s(t)`` and ``P_r(t)`` for a few recorded loops ``{label: trajectory dict}``."""
+    fig, (ax_s, ax_p) = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    for label, tr in traces.items():
+        ax_s.plot(np.asarray(tr["t"]), np.asarray(tr["s"]), label=label)
+        ax_p.plot(np.asarray(tr["t"]), np.asarray(tr["power"]), lw=0.8, label=label)
+    ax_s.set(ylabel="s [m]", title="stop at a point")
+    ax_p.set(xlabel="t [s]", ylabel="P_r = F_r sdot [W]")
+    ax_s.legend()
+    fig.tight_layout()
+    fig.savefig(filename, dpi=110)
+    plt.close(fig)
+    return str(filename)
+
+
+def plot_nyquist(curves: dict, filename) -> str:
+    """Fig. 15: Nyquist curves ``{label: L(j omega)}`` with the unit circle and -1."""
+    fig, ax = plt.subplots(figsize=(6, 6))
+    for label, values in curves.items():
+        values = np.asarray(values)
+        ax.plot(values.real, values.imag, label=label)
+    u = np.linspace(0, 2 * np.pi, 200)
+    ax.plot(np.cos(u), np.sin(u), "k:", lw=0.8)
+    ax.plot([-1], [0], "r+", ms=12)
+    ax.set(xlim=(-3, 1), ylim=(-3, 1), xlabel="Re L", ylabel="Im L", title="Nyquist of eq. (41)", aspect="equal")
+    ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(filename, dpi=110)
     plt.close(fig)

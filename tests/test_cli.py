@@ -59,3 +59,23 @@ def test_errors_are_one_line_with_exit_code_2(tmp_path, insertion_demo, capsys, 
     assert main(args) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("gdmp: error:") and match in err and "\n" not in err
+
+
+def test_margin_and_sweep(tmp_path, capsys):
+    assert main(["margin", "--m", "2", "--b", "17", "--t0", "0.02", "--kh", "500", "--bh", "10"]) == 0
+    margin = json.loads(capsys.readouterr().out)
+    assert abs(margin["phase_margin_deg"] - 28.906) < 0.01
+    args = ["sweep", "--m", "0.2", "4", "3", "--b", "1.7", "34", "3", "--t0", "0", "0.02", "2", "--duration", "2", "--out", str(tmp_path)]
+    assert main(args) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["loops"] == 18 and out["all_finite"]
+    rows = np.loadtxt(tmp_path / "sweep.csv", delimiter=",", skiprows=1)
+    assert rows.shape[0] == 18
+    assert (tmp_path / "map_phase_margin.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_sweep_bad_input(tmp_path, capsys):
+    assert main(["sweep", "--m", "0", "--b", "1", "--out", str(tmp_path)]) == 2
+    assert "m must be > 0" in capsys.readouterr().err
+    assert main(["sweep", "--m", "1", "2", "--out", str(tmp_path)]) == 2
+    assert "LO HI N" in capsys.readouterr().err

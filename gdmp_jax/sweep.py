@@ -1,0 +1,115 @@
+"""Grids of closed loops and margin maps (Fig. 12, 16): batched, sharded, with a progress bar.
+
+:func:`sweep_loops` runs the Cartesian product of parameter values through
+:func:`gdmp_jax.hri.simulate`, ``vmap``-ed and split over all local devices
+(:func:`gdmp_jax.sharding.shard_batch`), in chunks so a progress bar can follow a long sweep.
+Results come back as arrays shaped by the grid, in the order of the grid's keys.
+"""
+
+from __future__ import annotations
+
+import csv
+import itertools
+from typing import Mapping
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from gdmp_jax.hri import LoopConfig, LoopMetrics, loop_params, simulate, validate_params
+from gdmp_jax.path import GeometricPath
+from gdmp_jax.sharding import shard_batch
+from gdmp_jax.stability import margins
+
+__all__ = ["GRID_KEYS", "METRIC_NAMES", "sweep_loops", "margin_map", "write_csv"]
+
+#: The loop parameters a grid may span (see :class:`gdmp_jax.hri.LoopParams`).
+GRID_KEYS = ("m", "b", "t0", "tau", "k_h", "b_h", "speed", "s_start", "s_stop", "tremor", "seed")
+#: The scalar metrics a sweep returns (see :class:`gdmp_jax.hri.LoopMetrics`).
+METRIC_NAMES = tuple(f for f in LoopMetrics._fields if f != "trajectory")
+
+
+def _flat_grid(grid: Mapping[str, object]):
+    unknown = set(grid) - set(GRID_KEYS)
+    if unknown:
+        raise ValueError(f"unknown grid parameter(s) {sorted(unknown)}; use {GRID_KEYS}")
+    axes = {k: np.atleast_1d(np.asarray(v, dtype=float)) for k, v in grid.items()}
+    for k, v in axes.items():
+        if v.ndim != 1 or v.size == 0:
+            raise ValueError(f"grid parameter {k} must be a non-empty 1-D list of values, got shape {v.shape}")
+    mesh = np.meshgrid(*axes.values(), indexing="ij")
+    shape = mesh[0].shape if mesh else ()
+    return axes, {k: m.ravel() for k, m in zip(axes, mesh)}, shape
+
+
+def sweep_loops(
+    path: GeometricPath,
+    grid: Mapping[str, object],
+    config: LoopConfig = LoopConfig(),
+    *,
+    fixed: Mapping[str, object] | None = None,
+    robot=None,
+    chunk: int = 4096,
+    progress: bool = True,
+) -> dict:
+    """Closed-loop metrics over the Cartesian product of ``grid``.
+
+    Parameters
+    ----------
+    path : GeometricPath.
+    grid : ``{name: 1-D values}`` over :data:`GRID_KEYS`, e.g. ``{"m": ..., "b": ..., "t0": ...}``.
+    config : LoopConfig (static).
+    fixed : other :func:`~gdmp_jax.hri.loop_params` arguments shared by every loop (e.g. ``target``).
+    robot : robot model for :func:`~gdmp_jax.hri.simulate` (default: ideal/delay/low-pass tracking).
+    chunk : loops per device call (memory stays O(chunk)). progress : show a tqdm bar.
+
+    Returns
+    -------
+    dict with ``"axes"`` (the grid values), and one array of the grid's shape per name in
+    :data:`METRIC_NAMES`.
+    """
+    axes, flat, shape = _flat_grid(grid)
+    params = loop_params(path, **{**(fixed or {}), **flat})
+    validate_params(params, config)
+    total = int(np.prod(shape))
+    run = jax.vmap(lambda p: simulate(path, p, config, robot=robot)._replace(trajectory=None))
+    pieces = []
+    starts = range(0, total, chunk)
+    if progress:
+        from tqdm.auto import tqdm
+
+        starts = tqdm(starts, total=len(starts), unit="chunk", desc=f"{total} loops")
+    for start in starts:
+        part = jax.tree.map(lambda x: x[start : start + chunk], params)
+        pieces.append(jax.tree.map(np.asarray, shard_batch(run, part)))
+    out = {"axes": axes}
+    for name in METRIC_NAMES:
+        out[name] = np.concatenate([getattr(p, name) for p in pieces]).reshape(shape)
+    return out
+
+
+def margin_map(grid: Mapping[str, object]) -> dict:
+    """Phase margin, delay margin and crossover of eq. (41) over the product of ``grid``.
+
+    ``grid`` holds 1-D values for ``m, b, t0, k_h, b_h`` (all five required).
+    """
+    needed = ("m", "b", "t0", "k_h", "b_h")
+    missing = [k for k in needed if k not in grid]
+    if missing:
+        raise ValueError(f"margin_map needs values for {missing}")
+    axes, flat, shape = _flat_grid({k: grid[k] for k in needed})
+    r = margins(*(jnp.asarray(flat[k]) for k in needed))
+    return {"axes": axes, **{name: np.asarray(getattr(r, name)).reshape(shape) for name in r._fields}}
+
+
+def write_csv(filename, result: dict) -> str:
+    """One row per grid point: the grid values, then every result array of the grid's shape."""
+    axes = result["axes"]
+    names = [k for k, v in result.items() if k != "axes" and np.ndim(v) == len(axes)]
+    with open(filename, "w", newline="", encoding="utf-8") as fh:
+        writer = csv.writer(fh)
+        writer.writerow([*axes, *names])
+        for index in itertools.product(*(range(len(v)) for v in axes.values())):
+            row = [axes[k][i] for k, i in zip(axes, index)] + [result[n][index] for n in names]
+            writer.writerow([f"{float(x):.6g}" for x in row])
+    return str(filename)

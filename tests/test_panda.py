@@ -1,0 +1,62 @@
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+mujoco = pytest.importorskip("mujoco")
+
+from gdmp_jax.hri import LoopConfig, loop_params, simulate  # noqa: E402
+from gdmp_jax.robot.panda import HOME, MODEL_PATH, Q_MAX, Q_MIN, PandaRobot, inverse_kinematics, tcp_jacobian, tcp_pose  # noqa: E402
+
+
+def test_model_loads_in_mujoco_and_mjx():
+    from mujoco import mjx
+
+    model = mujoco.MjModel.from_xml_path(MODEL_PATH)
+    assert model.nq == 7 and model.nu == 7
+    np.testing.assert_allclose(model.jnt_range, np.stack([Q_MIN, Q_MAX], axis=1))
+    mjx.put_model(model)
+
+
+def test_dh_kinematics_match_mujoco():
+    model = mujoco.MjModel.from_xml_path(MODEL_PATH)
+    data = mujoco.MjData(model)
+    rng = np.random.default_rng(0)
+    qs = rng.uniform(Q_MIN, Q_MAX, size=(100, 7))
+    pos, rot = jax.vmap(tcp_pose)(jnp.asarray(qs))
+    jac = jax.vmap(tcp_jacobian)(jnp.asarray(qs))
+    jacp = np.zeros((3, 7))
+    for k, q in enumerate(qs):
+        data.qpos[:] = q
+        mujoco.mj_kinematics(model, data)
+        mujoco.mj_comPos(model, data)
+        mujoco.mj_jacSite(model, data, jacp, None, 0)
+        np.testing.assert_allclose(pos[k], data.site_xpos[0], atol=1e-9)
+        np.testing.assert_allclose(rot[k], data.site_xmat[0].reshape(3, 3), atol=1e-9)
+        np.testing.assert_allclose(jac[k], jacp, atol=1e-9)
+
+
+def test_ik_along_demonstration_and_unreachable(insertion_model):
+    c = int(insertion_model.samples.count)
+    targets = insertion_model.samples.y[:c, :3]
+    q, residual = inverse_kinematics(targets)
+    assert float(jnp.max(residual)) < 1e-6
+    assert bool(jnp.all((q >= Q_MIN - 1e-12) & (q <= Q_MAX + 1e-12)))
+    pos, rot = jax.vmap(tcp_pose)(q)
+    np.testing.assert_allclose(pos, targets, atol=1e-6)
+    np.testing.assert_allclose(rot, np.broadcast_to(np.diag([1.0, -1.0, -1.0]), rot.shape), atol=1e-5)
+    with pytest.raises(ValueError, match=r"IK target 1 .* out of reach: residual"):
+        inverse_kinematics(np.array([[0.4, 0.0, 0.4], [2.0, 0.0, 0.4]]))
+
+
+def test_mjx_panda_follows_the_guided_path(insertion_model):
+    path = insertion_model.path
+    q0, _ = inverse_kinematics(path.start[None])
+    robot = PandaRobot(1e-3, q0[0])
+    params = loop_params(path, m=2.0, b=17.0, k_h=300.0, b_h=10.0, speed=0.15, s_stop=0.3)
+    out = jax.jit(lambda p: simulate(path, p, LoopConfig(duration=1.5), robot=robot))(params)
+    ideal = simulate(path, params, LoopConfig(duration=1.5))
+    assert bool(out.finite)
+    assert float(out.tracking_error) < 0.02  # position control of a real arm: mm-level lag
+    np.testing.assert_allclose(out.s_final, ideal.s_final, rtol=0.1)
+    assert abs(float(out.cos_theta_rms) - float(ideal.cos_theta_rms)) < 0.05
