@@ -244,19 +244,20 @@ def simulate(
         ds_h = jnp.where(s_h < s_end, params.speed, 0.0)
         return jnp.where(moving, point, params.target), jnp.where(moving, slope * ds_h, 0.0)
 
-    def storage(s, sdot, y, ydot):
-        y_ref, dy_ref = scaled(s, 1)
-        e, edot = y - y_ref, ydot - dy_ref * sdot
+    def storage(ref, sdot, y, ydot):
+        """Eq. (32) with ``ref = (y_ref, dy_ref, ...)`` the scaled path at the current s."""
+        e, edot = y - ref[0], ydot - ref[1] * sdot
         return 0.5 * edot @ edot + 0.5 * e @ (ab * e) + 0.5 * params.m * sdot**2
 
     s0 = jnp.clip(params.s_start, 0.0, s_f)
     y0 = scaled(s0, 0)[0]
     zero3 = jnp.zeros(3, dtype)
     robot_state = robot.init(y0, params)
+    ref0 = scaled(s0, 2)
     init = dict(
-        s=s0, sdot=jnp.zeros((), dtype), y=y0, ydot=zero3, robot=robot_state,
+        s=s0, sdot=jnp.zeros((), dtype), y=y0, ydot=zero3, robot=robot_state, ref=ref0,
         sdot_hist=jnp.zeros(window, dtype), sdot_sum=jnp.zeros((), dtype),
-        energy_in=jnp.zeros((), dtype), s_init=storage(s0, 0.0, y0, zero3),
+        energy_in=jnp.zeros((), dtype), s_init=storage(ref0, 0.0, y0, zero3),
         acc=dict(
             cos2=jnp.zeros((), dtype), cos_n=jnp.zeros((), dtype), rmsd2=jnp.zeros((), dtype),
             effort=jnp.zeros((), dtype), lateral=jnp.zeros((), dtype), track=jnp.zeros((), dtype),
@@ -271,7 +272,7 @@ def simulate(
         y_m, ydot_m = robot.output(c["robot"], params)
         x_h, xdot_h = intention(t)
         force = params.k_h * (x_h - y_m) + params.b_h * (xdot_h - ydot_m) + _tremor_force(params, t)
-        y_ref, dy, ddy = scaled(c["s"], 2)
+        y_ref, dy, ddy = c["ref"]  # the scaled path at the current s (evaluated once per step)
         f_r = dy @ force
         sdot = c["sdot"]
         sddot = (f_r - params.b * sdot) / params.m
@@ -299,7 +300,8 @@ def simulate(
         sdot_sum = c["sdot_sum"] + new_sdot - c["sdot_hist"][slot]
         average = sdot_sum / jnp.minimum(k + 1, window)
         energy_in = c["energy_in"] + dt * (ydot_m @ force)
-        residual = storage(new_s, new_sdot, new_y, new_ydot) - c["s_init"] - energy_in
+        new_ref = scaled(new_s, 2)
+        residual = storage(new_ref, new_sdot, new_y, new_ydot) - c["s_init"] - energy_in
         acc = c["acc"]
         in_tail = k >= tail_from
         acc = dict(
@@ -313,7 +315,7 @@ def simulate(
             residual=jnp.maximum(acc["residual"], residual),
             finite=acc["finite"] & jnp.all(jnp.isfinite(new_y)) & jnp.isfinite(new_sdot),
         )
-        carry = dict(s=new_s, sdot=new_sdot, y=new_y, ydot=new_ydot, robot=new_robot, sdot_hist=hist,
+        carry = dict(s=new_s, sdot=new_sdot, y=new_y, ydot=new_ydot, robot=new_robot, ref=new_ref, sdot_hist=hist,
                      sdot_sum=sdot_sum, energy_in=energy_in, s_init=c["s_init"], acc=acc)
         record = None
         if config.record:

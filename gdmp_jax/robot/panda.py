@@ -159,15 +159,19 @@ class PandaRobot:
         data = data.replace(qpos=self.q0.astype(data.qpos.dtype), ctrl=self.q0.astype(data.ctrl.dtype))
         return self._mjx.forward(self.model, data)
 
+    def _tcp(self, data):
+        """TCP position and position Jacobian ``(3, 7)`` from the kinematics MJX already computed."""
+        pos = data.site_xpos[0]
+        jacp, _ = self._mjx.jac(self.model, data, pos, jnp.asarray(self.hand))
+        return pos, jacp.T
+
     def output(self, data, params):
-        q = data.qpos
-        pos, _ = tcp_pose(q)
-        return pos, tcp_jacobian(q) @ data.qvel
+        pos, jac = self._tcp(data)
+        return pos, jac @ data.qvel
 
     def step(self, data, params, y, ydot, force):
         q = data.qpos
-        pos, _ = tcp_pose(q)
-        jac = tcp_jacobian(q)
+        pos, jac = self._tcp(data)
         dls = jac.T @ jnp.linalg.solve(jac @ jac.T + 1e-4 * jnp.eye(3, dtype=q.dtype), jnp.eye(3, dtype=q.dtype))
         null = jnp.eye(7, dtype=q.dtype) - dls @ jac
         target = q + self.gain * dls @ (y - pos) + null @ (0.05 * (jnp.asarray(HOME, q.dtype) - q))
