@@ -99,6 +99,8 @@ class LoopMetrics(NamedTuple):
     tracking_error : mean ``||y - y_m||`` [m]. path_error_max : max distance of the hand from
     the scaled path point ``y_ref(s)`` [m]. power_mean : mean ``P_r = F_r sdot`` [W].
     completion_time : first time ``s >= completion s_f`` (``duration`` if never) [s].
+    progress_lag : ``int (s_goal - s)^+ / s_goal dt`` with ``s_goal = min(s_stop, s_f)``, a smooth
+        (differentiable) stand-in for the completion time [s].
     sdot_tail_rms : rms of ``sdot`` over the last quarter of the run (oscillation) [m/s].
     sdot_peak : max ``|sdot|`` [m/s]. passivity_residual : see the module docstring [J/kg].
     s_final : the final phase [m]. finite : no NaN or inf anywhere in the run.
@@ -113,6 +115,7 @@ class LoopMetrics(NamedTuple):
     path_error_max: jax.Array
     power_mean: jax.Array
     completion_time: jax.Array
+    progress_lag: jax.Array
     sdot_tail_rms: jax.Array
     sdot_peak: jax.Array
     passivity_residual: jax.Array
@@ -197,6 +200,7 @@ def simulate(
     start=None,
     goal=None,
     robot=None,
+    remat: bool = False,
 ) -> LoopMetrics:
     """Run one human-in-the-loop closed loop and return its metrics (``vmap`` for batches).
 
@@ -207,6 +211,8 @@ def simulate(
     start, goal : the scaled task (default: the demonstrated one, eta = 1).
     robot : a robot model (:mod:`gdmp_jax.robot`); default
         ``TrackingRobot(config.max_delay, config.dt)`` (ideal, delayed or low-pass by ``params``).
+    remat : rematerialise the step in reverse mode (``jax.checkpoint``): gradients through long
+        loops then store only the carry per step.
 
     Returns
     -------
@@ -230,6 +236,7 @@ def simulate(
     window = max(1, int(round(config.window / config.dt)))
     tail_from = n_steps - n_steps // 4
     s_f = path.s_f
+    s_goal = jnp.clip(params.s_stop, 1e-9, s_f)
     robot = TrackingRobot(config.max_delay, config.dt) if robot is None else robot
 
     def scaled(s, order):
@@ -262,6 +269,7 @@ def simulate(
             cos2=jnp.zeros((), dtype), cos_n=jnp.zeros((), dtype), rmsd2=jnp.zeros((), dtype),
             effort=jnp.zeros((), dtype), lateral=jnp.zeros((), dtype), track=jnp.zeros((), dtype),
             path_err=jnp.zeros((), dtype), power=jnp.zeros((), dtype), done=jnp.asarray(config.duration, dtype),
+            lag=jnp.zeros((), dtype),
             tail2=jnp.zeros((), dtype), peak=jnp.zeros((), dtype), residual=jnp.zeros((), dtype),
             finite=jnp.asarray(True),
         ),
@@ -311,6 +319,7 @@ def simulate(
             path_err=jnp.maximum(acc["path_err"], jnp.linalg.norm(y_m - y_ref)),
             power=acc["power"] + f_r * sdot,
             done=jnp.where((acc["done"] >= config.duration) & (new_s >= config.completion * s_f), t + dt, acc["done"]),
+            lag=acc["lag"] + jnp.maximum(s_goal - new_s, 0.0) / s_goal,
             tail2=acc["tail2"] + jnp.where(in_tail, new_sdot**2, 0.0), peak=jnp.maximum(acc["peak"], jnp.abs(new_sdot)),
             residual=jnp.maximum(acc["residual"], residual),
             finite=acc["finite"] & jnp.all(jnp.isfinite(new_y)) & jnp.isfinite(new_sdot),
@@ -323,7 +332,7 @@ def simulate(
                           residual=residual)
         return carry, record
 
-    final, trajectory = jax.lax.scan(step, init, jnp.arange(n_steps))
+    final, trajectory = jax.lax.scan(jax.checkpoint(step) if remat else step, init, jnp.arange(n_steps))
     acc = final["acc"]
     n = jnp.asarray(n_steps, dtype)
     return LoopMetrics(
@@ -335,6 +344,7 @@ def simulate(
         path_error_max=acc["path_err"],
         power_mean=acc["power"] / n,
         completion_time=acc["done"],
+        progress_lag=acc["lag"] * dt,
         sdot_tail_rms=jnp.sqrt(acc["tail2"] / (n_steps - tail_from)),
         sdot_peak=acc["peak"],
         passivity_residual=acc["residual"],

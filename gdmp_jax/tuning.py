@@ -1,0 +1,155 @@
+"""Gradient tuning of the admittance (m, b) through the differentiable closed loop (Sect. 7.2).
+
+The paper tunes ``m`` and ``b`` by hand from user trials and a margin map. Here the choice is
+an optimisation over a batch of humans, delays and tasks (domain randomisation)::
+
+    J(m, b) = w_effort  mean ||F_h||                 (user effort)
+            + w_time    mean progress_lag            (smooth stand-in for the completion time)
+            + w_osc     mean sdot_RMSD               (oscillation)
+            + w_margin  mean max(0, PM_floor - PM)^2 (phase margin of eq. 41 below the floor)
+
+``(m, b) = exp(theta)`` stay positive; ``theta`` is optimised with optax (Adam). The gradient is
+``jax.grad`` through the ``lax.scan`` of :func:`gdmp_jax.hri.simulate` with the pure-JAX robot
+(reverse mode, the scan body rematerialised). Through MJX, reverse mode works only with the
+constraint solver off (as :class:`gdmp_jax.robot.panda.PandaRobot` sets it); it is not the
+default here because one gradient through thousands of MJX steps is far slower.
+"""
+
+from __future__ import annotations
+
+from typing import Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from gdmp_jax.hri import LoopConfig, LoopParams, simulate, validate_params
+from gdmp_jax.path import GeometricPath
+from gdmp_jax.stability import margins
+
+__all__ = ["Weights", "TuningResult", "admittance_objective", "minimise_log", "tune_admittance", "grid_search"]
+
+
+class Weights(NamedTuple):
+    """Weights of the terms of the objective and the phase-margin floor [deg]."""
+
+    effort: float = 0.1
+    time: float = 1.0
+    oscillation: float = 10.0
+    margin: float = 0.1
+    pm_floor: float = 30.0
+
+
+class TuningResult(NamedTuple):
+    """``m, b``: the tuned admittance; ``objective``: J there; ``history``: (steps, 3) rows
+    of (m, b, J) along the optimisation; ``evaluations``: objective+gradient evaluations."""
+
+    m: float
+    b: float
+    objective: float
+    history: np.ndarray
+    evaluations: int
+
+
+def admittance_objective(path: GeometricPath, batch: LoopParams, config: LoopConfig, weights: Weights = Weights()) -> Callable:
+    """``J(log_mb)`` for a batch of loops (leading axis); its ``m`` and ``b`` fields are ignored.
+
+    Returns a pure function of ``log_mb (2,)`` that ``jit``, ``grad`` and ``vmap`` apply to.
+    """
+    validate_params(batch, config)
+
+    def objective(log_mb):
+        m, b = jnp.exp(log_mb[0]), jnp.exp(log_mb[1])
+        params = batch._replace(m=jnp.full_like(batch.m, m), b=jnp.full_like(batch.b, b))
+        out = jax.vmap(lambda p: simulate(path, p, config, remat=True))(params)
+        pm = margins(m, b, batch.t0, batch.k_h, batch.b_h).phase_margin
+        shortfall = jnp.maximum(weights.pm_floor - jnp.where(jnp.isfinite(pm), pm, 180.0), 0.0)
+        return (
+            weights.effort * jnp.mean(out.effort)
+            + weights.time * jnp.mean(out.progress_lag)
+            + weights.oscillation * jnp.mean(out.sdot_rmsd)
+            + weights.margin * jnp.mean(shortfall**2)
+        )
+
+    return objective
+
+
+def minimise_log(objective: Callable, start, steps: int = 60, learning_rate: float = 0.1, progress: bool = False, bounds=None):
+    """Projected Adam (cosine-decayed step) on ``objective(theta)`` from ``theta = log(start)``; returns the best point seen.
+
+    ``bounds`` : optional ``(k, 2)`` box on ``exp(theta)``; after each step ``theta`` is clipped to it.
+
+    Returns
+    -------
+    theta_best : (k,) array; history : (steps + 1, k + 1) rows of (exp(theta), J).
+    """
+    value_and_grad = jax.jit(jax.value_and_grad(objective))
+    theta = jnp.log(jnp.asarray(start, dtype=float))
+    low, high = (-jnp.inf, jnp.inf) if bounds is None else jnp.log(jnp.asarray(bounds, dtype=float)).T
+    optimiser = optax.adam(optax.cosine_decay_schedule(learning_rate, max(steps, 1), alpha=0.05))
+    state = optimiser.init(theta)
+    rows, best = [], (np.inf, theta)
+    steps_iter = range(steps + 1)
+    if progress:
+        from tqdm.auto import tqdm
+
+        steps_iter = tqdm(steps_iter, desc="tuning", unit="step")
+    for k in steps_iter:
+        value, grad = value_and_grad(theta)
+        if not (np.isfinite(float(value)) and bool(jnp.all(jnp.isfinite(grad)))):
+            raise ValueError(f"the objective or its gradient is not finite at {np.exp(np.asarray(theta)).tolist()}")
+        rows.append([*np.exp(np.asarray(theta)).tolist(), float(value)])
+        if float(value) < best[0]:
+            best = (float(value), theta)
+        if k < steps:
+            updates, state = optimiser.update(grad, state)
+            theta = jnp.clip(optax.apply_updates(theta, updates), low, high)
+    return best[1], np.asarray(rows)
+
+
+def tune_admittance(
+    path: GeometricPath,
+    batch: LoopParams,
+    config: LoopConfig,
+    weights: Weights = Weights(),
+    start=(2.0, 17.0),
+    steps: int = 60,
+    learning_rate: float = 0.1,
+    progress: bool = False,
+    bounds=((0.2, 4.0), (1.7, 34.0)),
+) -> TuningResult:
+    """Tune (m, b) by gradient descent on :func:`admittance_objective` (optax Adam).
+
+    Parameters
+    ----------
+    path : GeometricPath. batch : LoopParams with a leading batch axis (humans, delays, tasks).
+    config : LoopConfig. weights : Weights. start : initial (m, b), default the paper's (2, 17).
+    steps : Adam steps. learning_rate : step size in log-space.
+    bounds : box on (m, b), default the paper's swept ranges m in [0.2, 4], b in [1.7, 34].
+    """
+    if bounds is not None and not all(lo <= x <= hi for x, (lo, hi) in zip(start, bounds)):
+        raise ValueError(f"start={tuple(start)} lies outside bounds={tuple(map(tuple, bounds))}")
+    objective = admittance_objective(path, batch, config, weights)
+    theta, history = minimise_log(objective, start, steps, learning_rate, progress, bounds)
+    m, b = np.exp(np.asarray(theta))
+    return TuningResult(float(m), float(b), float(objective(theta)), history, steps + 1)
+
+
+def grid_search(objective: Callable, m_values, b_values, progress: bool = False):
+    """Brute force: ``J`` on the product of ``m_values x b_values`` (one batched evaluation per row).
+
+    Returns
+    -------
+    values : (len(m), len(b)) objective; best : (m, b) of the smallest value.
+    """
+    rows = jax.jit(jax.vmap(objective))
+    b_log = jnp.log(jnp.asarray(b_values, dtype=float))
+    m_iter = list(m_values)
+    if progress:
+        from tqdm.auto import tqdm
+
+        m_iter = tqdm(m_iter, desc="grid", unit="row")
+    values = np.stack([np.asarray(rows(jnp.stack([jnp.full_like(b_log, np.log(m)), b_log], axis=1))) for m in m_iter])
+    i, j = np.unravel_index(np.argmin(values), values.shape)
+    return values, (float(m_values[i]), float(b_values[j]))
