@@ -194,6 +194,34 @@ def _cmd_sweep(args) -> dict:
             "all_finite": bool(np.all(result["finite"]))}
 
 
+def _cmd_tune(args) -> dict:
+    from gdmp_jax.demos import make_demo
+    from gdmp_jax.hri import LoopConfig, loop_params
+    from gdmp_jax.io import fit_model, load_model
+    from gdmp_jax.tuning import Weights, tune_admittance
+
+    if args.model:
+        path = load_model(args.model).path
+    else:
+        demo = make_demo("insertion")
+        path = fit_model(demo.t, demo.y, 0.006).path
+    if len(args.kh) != len(args.bh):
+        raise ValueError(f"--kh and --bh must list the same number of humans, got {len(args.kh)} and {len(args.bh)}")
+    humans = np.repeat(np.stack([args.kh, args.bh], axis=1), len(args.t0), axis=0)
+    delays = np.tile(np.asarray(args.t0, dtype=float), len(args.kh))
+    batch = loop_params(path, k_h=humans[:, 0], b_h=humans[:, 1], t0=delays, speed=args.speed,
+                        s_stop=args.stop_at * float(path.s_f), tremor=args.tremor, seed=np.arange(len(delays)))
+    config = LoopConfig(duration=args.duration, window=0.25, max_delay=max(0.05, max(args.t0)))
+    weights = Weights(pm_floor=args.pm_floor)
+    result = tune_admittance(path, batch, config, weights, start=(args.m0, args.b0), steps=args.steps, progress=True)
+    out = {"m": result.m, "b": result.b, "objective": result.objective, "start": [args.m0, args.b0],
+           "objective_at_start": float(result.history[0, 2]), "steps": args.steps,
+           "humans": np.stack([args.kh, args.bh], axis=1).tolist(), "delays": list(args.t0)}
+    with open(args.output, "w", encoding="utf-8") as fh:
+        json.dump(out, fh, indent=2)
+    return {"output": args.output, **out}
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="gdmp", description="Geometric DMPs: spatial sampling, fitting, reproduction.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -253,6 +281,22 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--model", help="model file (default: the embedded insertion demonstration)")
     p.add_argument("--out", default="gdmp_sweep", help="output folder")
     p.set_defaults(run=_cmd_sweep)
+
+    p = sub.add_parser("tune", help="tune the admittance (m, b) by gradient through the closed loop")
+    p.add_argument("--kh", type=float, nargs="+", default=[300.0, 800.0, 2000.0], help="human stiffnesses [N/m]")
+    p.add_argument("--bh", type=float, nargs="+", default=[10.0, 20.0, 30.0], help="human dampings [N s/m], one per --kh")
+    p.add_argument("--t0", type=float, nargs="+", default=[0.0, 0.01, 0.02], help="robot delays [s]")
+    p.add_argument("--m0", type=float, default=2.0, help="initial mass (default the paper's 2)")
+    p.add_argument("--b0", type=float, default=17.0, help="initial damping (default the paper's 17)")
+    p.add_argument("--steps", type=int, default=40, help="optimiser steps")
+    p.add_argument("--pm-floor", type=float, default=30.0, help="phase-margin floor [deg]")
+    p.add_argument("--speed", type=float, default=0.15, help="speed of the human's intention [m/s]")
+    p.add_argument("--stop-at", type=float, default=0.65, help="where the human stops, as a fraction of s_f")
+    p.add_argument("--tremor", type=float, default=0.5, help="peak tremor force [N]")
+    p.add_argument("--duration", type=float, default=4.0, help="simulated time per loop [s]")
+    p.add_argument("--model", help="model file (default: the embedded insertion demonstration)")
+    p.add_argument("-o", "--output", default="tuned.json", help="output JSON with the tuned (m, b)")
+    p.set_defaults(run=_cmd_tune)
     return parser
 
 

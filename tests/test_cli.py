@@ -79,3 +79,13 @@ def test_sweep_bad_input(tmp_path, capsys):
     assert "m must be > 0" in capsys.readouterr().err
     assert main(["sweep", "--m", "1", "2", "--out", str(tmp_path)]) == 2
     assert "LO HI N" in capsys.readouterr().err
+
+
+def test_tune_writes_json(tmp_path, capsys):
+    out = tmp_path / "tuned.json"
+    args = ["tune", "--kh", "300", "--bh", "10", "--t0", "0", "--steps", "2", "--duration", "1", "-o", str(out)]
+    assert main(args) == 0
+    tuned = json.loads(out.read_text())
+    assert tuned["objective"] <= tuned["objective_at_start"]
+    assert 0.2 <= tuned["m"] <= 4 and 1.7 <= tuned["b"] <= 34
+    assert main(["tune", "--kh", "300", "500", "--bh", "10", "-o", str(out)]) == 2
