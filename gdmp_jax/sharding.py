@@ -22,7 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-__all__ = ["shard_batch"]
+__all__ = ["shard_batch", "spread_batch"]
 
 
 def _pad(x, size: int):
@@ -61,3 +61,26 @@ def shard_batch(fn: Callable, *args, devices: Sequence[jax.Device] | None = None
     placed = jax.tree.map(lambda x: jax.device_put(_pad(jnp.asarray(x), padded_size), sharding), args)
     out = jax.jit(fn)(*placed)
     return jax.tree.map(lambda x: x[:batch], out)
+
+
+def spread_batch(tree, devices: Sequence[jax.Device] | None = None):
+    """Pad a batched pytree to a multiple of the device count and lay it out over the devices.
+
+    For use inside functions that are traced as a whole (``jax.grad`` of a batched objective):
+    the batch is constrained to a ``NamedSharding`` over a 1-D mesh, so the compiler splits the
+    ``vmap`` over the devices. On one device it is returned unchanged.
+
+    Returns
+    -------
+    tree : the padded (and, on several devices, sharded) pytree.
+    weight : (B_padded,) 1 for real entries, 0 for padding (use it in means).
+    """
+    devices = list(jax.devices() if devices is None else devices)
+    batch = jax.tree.leaves(tree)[0].shape[0]
+    padded_size = -(-batch // len(devices)) * len(devices)
+    tree = jax.tree.map(lambda x: _pad(x, padded_size), tree)
+    weight = (jnp.arange(padded_size) < batch).astype(float)
+    if len(devices) > 1:
+        sharding = NamedSharding(Mesh(np.array(devices), ("batch",)), PartitionSpec("batch"))
+        tree = jax.tree.map(lambda x: jax.lax.with_sharding_constraint(x, sharding), tree)
+    return tree, weight

@@ -26,6 +26,7 @@ import optax
 
 from gdmp_jax.hri import LoopConfig, LoopParams, simulate, validate_params
 from gdmp_jax.path import GeometricPath
+from gdmp_jax.sharding import spread_batch
 from gdmp_jax.stability import margins
 
 __all__ = ["Weights", "TuningResult", "admittance_objective", "minimise_log", "tune_admittance", "grid_search"]
@@ -55,21 +56,24 @@ class TuningResult(NamedTuple):
 def admittance_objective(path: GeometricPath, batch: LoopParams, config: LoopConfig, weights: Weights = Weights()) -> Callable:
     """``J(log_mb)`` for a batch of loops (leading axis); its ``m`` and ``b`` fields are ignored.
 
-    Returns a pure function of ``log_mb (2,)`` that ``jit``, ``grad`` and ``vmap`` apply to.
+    Returns a pure function of ``log_mb (2,)`` that ``jit``, ``grad`` and ``vmap`` apply to. The
+    batch is spread over all local devices (:func:`gdmp_jax.sharding.spread_batch`).
     """
     validate_params(batch, config)
 
     def objective(log_mb):
         m, b = jnp.exp(log_mb[0]), jnp.exp(log_mb[1])
-        params = batch._replace(m=jnp.full_like(batch.m, m), b=jnp.full_like(batch.b, b))
+        params, weight = spread_batch(batch)  # over all local devices
+        params = params._replace(m=jnp.full_like(params.m, m), b=jnp.full_like(params.b, b))
         out = jax.vmap(lambda p: simulate(path, p, config, remat=True))(params)
-        pm = margins(m, b, batch.t0, batch.k_h, batch.b_h).phase_margin
+        pm = margins(m, b, params.t0, params.k_h, params.b_h).phase_margin
         shortfall = jnp.maximum(weights.pm_floor - jnp.where(jnp.isfinite(pm), pm, 180.0), 0.0)
+        mean = lambda x: jnp.sum(weight * x) / jnp.sum(weight)  # noqa: E731
         return (
-            weights.effort * jnp.mean(out.effort)
-            + weights.time * jnp.mean(out.progress_lag)
-            + weights.oscillation * jnp.mean(out.sdot_rmsd)
-            + weights.margin * jnp.mean(shortfall**2)
+            weights.effort * mean(out.effort)
+            + weights.time * mean(out.progress_lag)
+            + weights.oscillation * mean(out.sdot_rmsd)
+            + weights.margin * mean(shortfall**2)
         )
 
     return objective

@@ -54,3 +54,41 @@ def test_shard_batch_rejects_mismatched_batches():
 
     with pytest.raises(ValueError, match="leading batch size"):
         shard_batch(lambda a, b: a, np.zeros((3, 2)), np.zeros((4, 2)))
+
+
+TUNING_SCRIPT = r"""
+import json
+import gdmp_jax, jax, jax.numpy as jnp
+from gdmp_jax.demos import make_demo
+from gdmp_jax.hri import LoopConfig, loop_params
+from gdmp_jax.io import fit_model
+from gdmp_jax.sweep import sweep_loops
+from gdmp_jax.tuning import admittance_objective
+
+demo = make_demo("insertion")
+path = fit_model(demo.t, demo.y, 0.006).path
+batch = loop_params(path, k_h=jnp.array([300.0, 800.0, 2000.0]), b_h=jnp.array([10.0, 20.0, 30.0]),
+                    t0=jnp.array([0.0, 0.01, 0.02]), speed=0.15, s_stop=0.4, seed=jnp.arange(3))
+objective = admittance_objective(path, batch, LoopConfig(duration=1.0, window=0.25))
+value, grad = jax.jit(jax.value_and_grad(objective))(jnp.log(jnp.array([2.0, 17.0])))
+sweep = sweep_loops(path, {"m": [0.5, 2.0, 3.0], "b": [5.0, 17.0, 30.0]}, LoopConfig(duration=1.0),
+                    fixed=dict(t0=0.01, speed=0.15), progress=False)
+print("RESULT" + json.dumps({"devices": len(jax.devices()), "value": float(value), "grad": [float(g) for g in grad],
+                             "sdot_rmsd": sweep["sdot_rmsd"].tolist()}))
+"""
+
+
+def _run(script, devices):
+    env = dict(os.environ)
+    env["XLA_FLAGS"] = (env.get("XLA_FLAGS", "") + f" --xla_force_host_platform_device_count={devices}").strip()
+    proc = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True, timeout=900)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    return json.loads(proc.stdout.split("RESULT", 1)[1])
+
+
+def test_tuning_batches_and_sweeps_are_sharded_transparently():
+    one, four = _run(TUNING_SCRIPT, 1), _run(TUNING_SCRIPT, 4)
+    assert one["devices"] == 1 and four["devices"] == 4
+    np.testing.assert_allclose(four["value"], one["value"], rtol=1e-10)
+    np.testing.assert_allclose(four["grad"], one["grad"], rtol=1e-8)
+    np.testing.assert_allclose(four["sdot_rmsd"], one["sdot_rmsd"], rtol=1e-10)
