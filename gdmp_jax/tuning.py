@@ -9,10 +9,11 @@ an optimisation over a batch of humans, delays and tasks (domain randomisation):
             + w_margin  mean max(0, PM_floor - PM)^2 (phase margin of eq. 41 below the floor)
 
 ``(m, b) = exp(theta)`` stay positive; ``theta`` is optimised with optax (Adam). The gradient is
-``jax.grad`` through the ``lax.scan`` of :func:`gdmp_jax.hri.simulate` with the pure-JAX robot
-(reverse mode, the scan body rematerialised). Through MJX, reverse mode works only with the
-constraint solver off (as :class:`gdmp_jax.robot.panda.PandaRobot` sets it); it is not the
-default here because one gradient through thousands of MJX steps is far slower.
+``jax.grad`` through the ``lax.scan`` of :func:`gdmp_jax.hri.simulate` (reverse mode, the scan
+body rematerialised), with the pure-JAX robot by default. Through MJX (``robot=PandaRobot``)
+reverse mode works because the robot runs with the constraint solver off (free space, no
+joint-limit constraints; with the solver on, its while-loop cannot be reverse-differentiated);
+it agrees with finite differences but compiles and runs far slower, so it is not the default.
 """
 
 from __future__ import annotations
@@ -53,11 +54,14 @@ class TuningResult(NamedTuple):
     evaluations: int
 
 
-def admittance_objective(path: GeometricPath, batch: LoopParams, config: LoopConfig, weights: Weights = Weights()) -> Callable:
+def admittance_objective(
+    path: GeometricPath, batch: LoopParams, config: LoopConfig, weights: Weights = Weights(), robot=None
+) -> Callable:
     """``J(log_mb)`` for a batch of loops (leading axis); its ``m`` and ``b`` fields are ignored.
 
     Returns a pure function of ``log_mb (2,)`` that ``jit``, ``grad`` and ``vmap`` apply to. The
-    batch is spread over all local devices (:func:`gdmp_jax.sharding.spread_batch`).
+    batch is spread over all local devices (:func:`gdmp_jax.sharding.spread_batch`). ``robot``
+    is passed to :func:`~gdmp_jax.hri.simulate` (e.g. a :class:`~gdmp_jax.robot.panda.PandaRobot`).
     """
     validate_params(batch, config)
 
@@ -65,7 +69,7 @@ def admittance_objective(path: GeometricPath, batch: LoopParams, config: LoopCon
         m, b = jnp.exp(log_mb[0]), jnp.exp(log_mb[1])
         params, weight = spread_batch(batch)  # over all local devices
         params = params._replace(m=jnp.full_like(params.m, m), b=jnp.full_like(params.b, b))
-        out = jax.vmap(lambda p: simulate(path, p, config, remat=True))(params)
+        out = jax.vmap(lambda p: simulate(path, p, config, robot=robot, remat=True))(params)
         pm = margins(m, b, params.t0, params.k_h, params.b_h).phase_margin
         shortfall = jnp.maximum(weights.pm_floor - jnp.where(jnp.isfinite(pm), pm, 180.0), 0.0)
         mean = lambda x: jnp.sum(weight * x) / jnp.sum(weight)  # noqa: E731

@@ -58,16 +58,18 @@ def test_rest_tremor_below_delta_gives_no_samples():
     assert t[1] > 2.0
 
 
-@settings(max_examples=30, deadline=None)
-@given(seed=st.integers(0, 2**31 - 1), delta=st.floats(0.002, 0.02), n=st.integers(50, 400))
-def test_agrees_with_numpy_reference(seed, delta, n):
-    t, y = random_walk(np.random.default_rng(seed), n, step=3e-3)
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), delta=st.floats(0.002, 0.02))
+def test_agrees_with_numpy_reference(seed, delta):
+    # One shape and one capacity for every example, so the JAX function compiles once.
+    t, y = random_walk(np.random.default_rng(seed), 300, step=3e-3)
+    assert np.sum(np.linalg.norm(np.diff(y, axis=0), axis=1)) / delta + 2 <= 1000
     s_ref, y_ref, t_ref = spatial_sampling_numpy(t, y, delta)
     if len(s_ref) < 2:
         with pytest.raises(ValueError, match="too large"):
             spatial_sampling(t, y, delta)
         return
-    s, ys, ts = valid(spatial_sampling(t, y, delta))
+    s, ys, ts = valid(spatial_sampling(t, y, delta, capacity=1000))
     assert len(s) == len(s_ref)
     np.testing.assert_allclose(ys, y_ref, rtol=0, atol=1e-12)
     np.testing.assert_allclose(ts, t_ref, rtol=0, atol=1e-12)

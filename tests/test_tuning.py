@@ -64,3 +64,18 @@ def test_start_outside_bounds(setup):
     path, batch, config, _ = setup
     with pytest.raises(ValueError, match="outside bounds"):
         tune_admittance(path, batch, config, start=(10.0, 17.0), steps=1)
+
+
+def test_gradient_through_the_mjx_panda_matches_finite_differences(insertion_model):
+    pytest.importorskip("mujoco")
+    from gdmp_jax.robot.panda import PandaRobot, inverse_kinematics
+
+    path = insertion_model.path
+    q0, _ = inverse_kinematics(path.start[None])
+    batch = loop_params(path, k_h=jnp.array([300.0]), b_h=jnp.array([10.0]), speed=0.15, s_stop=0.3)
+    objective = admittance_objective(path, batch, LoopConfig(duration=0.2, window=0.05), robot=PandaRobot(1e-3, q0[0]))
+    theta = jnp.log(jnp.array([2.0, 17.0]))
+    grad = jax.jit(jax.grad(objective))(theta)
+    h = 1e-5
+    fd = jnp.array([(objective(theta + h * e) - objective(theta - h * e)) / (2 * h) for e in jnp.eye(2)])
+    np.testing.assert_allclose(grad, fd, rtol=1e-3)
