@@ -1,5 +1,6 @@
 """Fig. 12: cos(theta)_RMS and sdot_RMSD over m in [0.2, 4], b in [1.7, 34], for several humans
-and delays, from batched closed loops (the human guides along the whole insertion path).
+and delays, from batched closed loops (the human guides along the whole insertion path); also
+the passivity residual, which is ~0 without delay and grows with it.
 
 Usage: python experiments/fig12_admittance_sweep.py [--n 12] [--duration 8]
 (the paper-sized sweep of the benchmark is --n 40 --humans 8 on the GPU)
@@ -32,7 +33,7 @@ def main() -> None:
     for k_h, b_h in HUMANS[: args.humans]:
         result = sweep_loops(path, grid, LoopConfig(duration=args.duration), fixed=dict(k_h=k_h, b_h=b_h, speed=0.1, tremor=0.5))
         tag = f"kh{k_h:g}_bh{b_h:g}"
-        for metric in ("cos_theta_rms", "sdot_rmsd"):
+        for metric in ("cos_theta_rms", "sdot_rmsd", "passivity_residual"):
             files.append(plot_maps(result, metric, out_path(f"fig12_{metric}_{tag}.png"), title=f"{metric}, K_h={k_h:g}, B_h={b_h:g}"))
         files.append(write_csv(out_path(f"fig12_{tag}.csv"), result))
         best = np.unravel_index(np.argmin(result["sdot_rmsd"][..., -1]), result["sdot_rmsd"].shape[:2])
@@ -41,6 +42,8 @@ def main() -> None:
             "sdot_rmsd_range": [float(result["sdot_rmsd"].min()), float(result["sdot_rmsd"].max())],
             "smoothest_at_t0_0.02": {"m": float(grid["m"][best[0]]), "b": float(grid["b"][best[1]])},
             "all_finite": bool(np.all(result["finite"])),
+            # Eq. (29) holds (residual ~ 0) without delay; the delay is where it breaks.
+            "max_passivity_residual_by_t0": {f"{t0:g}": float(result["passivity_residual"][:, :, i].max()) for i, t0 in enumerate(grid["t0"])},
         }
     write_json("fig12_admittance_sweep.json", {"grid_n": args.n, "files": files, **summary})
 

@@ -169,8 +169,8 @@ def validate_params(params: LoopParams, config: LoopConfig) -> None:
     t0_max = float(np.max(np.asarray(params.t0)))
     if t0_max > config.max_delay + 1e-12:
         raise ValueError(f"t0={t0_max:g} exceeds max_delay={config.max_delay:g}: raise LoopConfig.max_delay")
-    t0 = np.asarray(params.t0)
-    inexact = (t0 > 0) & (np.abs(t0 / config.dt - np.round(t0 / config.dt)) > 1e-6)
+    t0 = np.asarray(params.t0, dtype=np.float64)
+    inexact = (t0 > 0) & (np.abs(t0 / config.dt - np.round(t0 / config.dt)) > 1e-3)  # float32 t0 allowed
     if np.any(t0 > 0) and (config.dt > np.min(t0[t0 > 0]) or np.any(inexact)):
         raise ValueError(
             f"dt={config.dt:g} is too coarse for t0={float(np.min(t0[t0 > 0])):g}: the delay must be a whole "
@@ -183,9 +183,13 @@ def validate_params(params: LoopParams, config: LoopConfig) -> None:
         raise ValueError(f"window={config.window:g} must be > 0 and shorter than the run ({config.duration:g} s)")
 
 
-def _tremor_force(params: LoopParams, t):
+def _tremor_phases(params: LoopParams, dtype):
+    """Seeded phases ``(3 frequencies, 3 axes)`` of the tremor, drawn once per loop."""
+    return jax.random.uniform(jax.random.key(params.seed), (3, 3), maxval=2 * jnp.pi, dtype=dtype)
+
+
+def _tremor_force(params: LoopParams, phases, t):
     """Sum of three sinusoids per axis (8, 10, 12 Hz) with seeded phases, peak ``tremor``."""
-    phases = jax.random.uniform(jax.random.key(params.seed), (3, 3), maxval=2 * jnp.pi, dtype=t.dtype)
     freqs = jnp.array([8.0, 10.0, 12.0], dtype=t.dtype)
     wave = jnp.sum(jnp.sin(2 * jnp.pi * freqs[:, None] * t + phases), axis=0) / 3.0
     return params.tremor * wave
@@ -260,6 +264,7 @@ def simulate(
     y0 = scaled(s0, 0)[0]
     zero3 = jnp.zeros(3, dtype)
     robot_state = robot.init(y0, params)
+    phases = _tremor_phases(params, dtype)
     ref0 = scaled(s0, 2)
     init = dict(
         s=s0, sdot=jnp.zeros((), dtype), y=y0, ydot=zero3, robot=robot_state, ref=ref0,
@@ -279,7 +284,7 @@ def simulate(
         t = k * dt
         y_m, ydot_m = robot.output(c["robot"], params)
         x_h, xdot_h = intention(t)
-        force = params.k_h * (x_h - y_m) + params.b_h * (xdot_h - ydot_m) + _tremor_force(params, t)
+        force = params.k_h * (x_h - y_m) + params.b_h * (xdot_h - ydot_m) + _tremor_force(params, phases, t)
         y_ref, dy, ddy = c["ref"]  # the scaled path at the current s (evaluated once per step)
         f_r = dy @ force
         sdot = c["sdot"]
