@@ -76,7 +76,9 @@ class LoopConfig(NamedTuple):
     Attributes
     ----------
     dt : step [s]. duration : simulated time [s]. max_delay : capacity of the delay line [s]
-        (every ``t0`` must be <= it). window : moving-average window of ``sdot_RMSD`` [s].
+        (every ``t0`` must be <= it). window : averaging window of ``sdot_RMSD`` [s]: an
+        exponential moving average of time constant ``window / 2`` (the mean lag of a boxcar of
+        length ``window``), so the loop carries O(1) state instead of a window of samples.
     record : also return the trajectories. completion : fraction of ``s_f`` that counts as done.
     force_floor : below this ``||F_h||`` [N] the direction cosine is not counted.
     """
@@ -94,7 +96,7 @@ class LoopMetrics(NamedTuple):
     """Metrics of one closed loop (Sect. 7.2); scalars unless recorded.
 
     cos_theta_rms : rms of the cosine between F_h and the path tangent.
-    sdot_rmsd : rms of ``sdot`` minus its trailing moving average.
+    sdot_rmsd : rms of ``sdot`` minus its moving average (see ``LoopConfig.window``).
     effort : mean ``||F_h||`` [N]. effort_lateral : mean ``||F_h|| - |F_r|`` [N].
     tracking_error : mean ``||y - y_m||`` [m]. path_error_max : max distance of the hand from
     the scaled path point ``y_ref(s)`` [m]. power_mean : mean ``P_r = F_r sdot`` [W].
@@ -237,7 +239,7 @@ def simulate(
     a, ab = gains.alpha, gains.alpha * gains.beta
     dt = jnp.asarray(config.dt, dtype)
     n_steps = int(round(config.duration / config.dt))
-    window = max(1, int(round(config.window / config.dt)))
+    smoothing = float(-np.expm1(-config.dt / (0.5 * config.window)))  # EMA gain per step
     tail_from = n_steps - n_steps // 4
     s_f = path.s_f
     s_goal = jnp.clip(params.s_stop, 1e-9, s_f)
@@ -268,7 +270,7 @@ def simulate(
     ref0 = scaled(s0, 2)
     init = dict(
         s=s0, sdot=jnp.zeros((), dtype), y=y0, ydot=zero3, robot=robot_state, ref=ref0,
-        sdot_hist=jnp.zeros(window, dtype), sdot_sum=jnp.zeros((), dtype),
+        sdot_average=jnp.zeros((), dtype),
         energy_in=jnp.zeros((), dtype), s_init=storage(ref0, 0.0, y0, zero3),
         acc=dict(
             cos2=jnp.zeros((), dtype), cos_n=jnp.zeros((), dtype), rmsd2=jnp.zeros((), dtype),
@@ -308,10 +310,7 @@ def simulate(
         tangent = dy / jnp.maximum(jnp.linalg.norm(dy), 1e-12)
         counted = norm_f > config.force_floor
         cos = jnp.where(counted, tangent @ force / jnp.where(counted, norm_f, 1.0), 0.0)
-        slot = k % window
-        hist = c["sdot_hist"].at[slot].set(new_sdot)
-        sdot_sum = c["sdot_sum"] + new_sdot - c["sdot_hist"][slot]
-        average = sdot_sum / jnp.minimum(k + 1, window)
+        average = c["sdot_average"] + smoothing * (new_sdot - c["sdot_average"])
         energy_in = c["energy_in"] + dt * (ydot_m @ force)
         new_ref = scaled(new_s, 2)
         residual = storage(new_ref, new_sdot, new_y, new_ydot) - c["s_init"] - energy_in
@@ -329,8 +328,8 @@ def simulate(
             residual=jnp.maximum(acc["residual"], residual),
             finite=acc["finite"] & jnp.all(jnp.isfinite(new_y)) & jnp.isfinite(new_sdot),
         )
-        carry = dict(s=new_s, sdot=new_sdot, y=new_y, ydot=new_ydot, robot=new_robot, ref=new_ref, sdot_hist=hist,
-                     sdot_sum=sdot_sum, energy_in=energy_in, s_init=c["s_init"], acc=acc)
+        carry = dict(s=new_s, sdot=new_sdot, y=new_y, ydot=new_ydot, robot=new_robot, ref=new_ref,
+                     sdot_average=average, energy_in=energy_in, s_init=c["s_init"], acc=acc)
         record = None
         if config.record:
             record = dict(t=t + dt, s=new_s, sdot=new_sdot, y=new_y, y_m=y_m, force=force, f_r=f_r, power=f_r * sdot,
