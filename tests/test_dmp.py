@@ -3,7 +3,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from gdmp_jax.dmp import SphereObstacles, default_gains, reference, rollout, scaling
+from gdmp_jax.dmp import default_gains, reference, rollout, scaling
 from gdmp_jax.phase import Phase, original_phase
 from gdmp_jax.scenarios import obstacle_on_path
 

@@ -6,7 +6,7 @@ import pytest
 mujoco = pytest.importorskip("mujoco")
 
 from gdmp_jax.hri import LoopConfig, loop_params, simulate  # noqa: E402
-from gdmp_jax.robot.panda import HOME, MODEL_PATH, Q_MAX, Q_MIN, PandaRobot, inverse_kinematics, tcp_jacobian, tcp_pose  # noqa: E402
+from gdmp_jax.robot.panda import MODEL_PATH, Q_MAX, Q_MIN, PandaRobot, inverse_kinematics, tcp_jacobian, tcp_pose  # noqa: E402
 
 
 def test_model_loads_in_mujoco_and_mjx():
