@@ -60,3 +60,19 @@ def test_mjx_panda_follows_the_guided_path(insertion_model):
     assert float(out.tracking_error) < 0.02  # position control of a real arm: mm-level lag
     np.testing.assert_allclose(out.s_final, ideal.s_final, rtol=0.1)
     assert abs(float(out.cos_theta_rms) - float(ideal.cos_theta_rms)) < 0.05
+
+
+def test_joint_path_reproduces_the_task_path(insertion_model):
+    from gdmp_jax.path import evaluate
+    from gdmp_jax.robot.panda import fit_joint_path
+
+    path, samples = insertion_model.path, insertion_model.samples
+    goal = path.goal + jnp.array([0.03, -0.02, 0.05])
+    joint_path = fit_joint_path(samples, path, goal=goal)
+    s = jnp.linspace(0.0, float(path.s_f), 300)
+    q, dq, ddq = evaluate(joint_path, s, order=2)
+    tcp = jax.vmap(lambda x: tcp_pose(x)[0])(q)
+    eta = (goal - path.start) / (path.goal - path.start)
+    expected = goal + eta * (evaluate(path, s, order=0)[0] - path.goal)
+    assert float(jnp.max(jnp.linalg.norm(tcp - expected, axis=-1))) < 5e-3  # two RBF fits of the same samples
+    assert bool(jnp.all(jnp.isfinite(dq))) and bool(jnp.all(jnp.isfinite(ddq)))

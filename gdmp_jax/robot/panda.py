@@ -31,6 +31,7 @@ __all__ = [
     "tcp_pose",
     "tcp_jacobian",
     "inverse_kinematics",
+    "fit_joint_path",
     "PandaRobot",
 ]
 
@@ -179,3 +180,34 @@ class PandaRobot:
         xfrc = data.xfrc_applied.at[self.hand].set(jnp.concatenate([force, moment]).astype(data.xfrc_applied.dtype))
         data = data.replace(ctrl=target.astype(data.ctrl.dtype), xfrc_applied=xfrc)
         return self._mjx.step(self.model, data)
+
+
+def fit_joint_path(samples, path, start=None, goal=None, n_basis: int = 22, rotation=DOWN):
+    """The joint path ``q*(s)`` (Sect. 5, eq. 26): IK at the scaled spatial samples, fitted with RBFs.
+
+    The TCP targets are ``g + E (y_Delta,k - g_r)`` (the spatial samples scaled like the GDMP,
+    eq. 9, 14) with a fixed orientation; the IK is warm-started from the home pose and along the
+    path, and the joint angles are fitted by the same endpoint-constrained RBF least squares as
+    ``y*(s)`` (eq. 10-11), so ``q*'`` and ``q*''`` come from :func:`gdmp_jax.path.evaluate`.
+
+    Parameters
+    ----------
+    samples : SpatialSamples of one demonstration (position columns first).
+    path : its GeometricPath. start, goal : (3,) new start and goal (default the demonstrated ones).
+
+    Returns
+    -------
+    GeometricPath over ``s`` with 7 output columns (radians); raises ``ValueError`` for a target
+    out of reach (see :func:`inverse_kinematics`).
+    """
+    from gdmp_jax.dmp import scaling
+    from gdmp_jax.path import fit_path
+
+    start = path.start if start is None else jnp.asarray(start)
+    goal = path.goal if goal is None else jnp.asarray(goal)
+    eta = scaling(path, start, goal)
+    count = int(samples.count)
+    targets = goal + eta * (samples.y[:count, :3] - path.goal)
+    q, _ = inverse_kinematics(targets, rotation=rotation)
+    joints = jnp.concatenate([q, jnp.broadcast_to(q[-1], (samples.s.shape[0] - count, 7))], axis=0)
+    return fit_path(samples._replace(y=joints), n_basis)
