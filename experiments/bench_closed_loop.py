@@ -29,8 +29,8 @@ from gdmp_jax.hri import LoopConfig, loop_params, simulate
 from gdmp_jax.io import fit_model
 from gdmp_jax.sharding import shard_batch
 from gdmp_jax.stability import margins
+from gdmp_jax.sweep import HUMANS, sweep_loops
 
-HUMANS = [(100.0, 5.0), (300.0, 10.0), (800.0, 20.0), (2000.0, 30.0), (200.0, 15.0), (500.0, 10.0), (1200.0, 25.0), (4000.0, 30.0)]
 
 
 def random_params(path, n, seed=0):
@@ -71,8 +71,6 @@ def mjx_step_rate(batch, steps, repeat=2):
 
 
 def fig12_sweep_time(path):
-    from gdmp_jax.sweep import sweep_loops
-
     grid = {"m": np.linspace(0.2, 4, 40), "b": np.linspace(1.7, 34, 40), "t0": [0.0, 0.01, 0.02]}
     start = time.perf_counter()
     for k_h, b_h in HUMANS:

@@ -15,9 +15,8 @@ from gdmp_jax.demos import make_demo
 from gdmp_jax.hri import LoopConfig
 from gdmp_jax.io import fit_model
 from gdmp_jax.plots import plot_maps
-from gdmp_jax.sweep import sweep_loops, write_csv
+from gdmp_jax.sweep import HUMANS, sweep_loops, write_csv
 
-HUMANS = [(100.0, 5.0), (300.0, 10.0), (800.0, 20.0), (2000.0, 30.0), (200.0, 15.0), (500.0, 10.0), (1200.0, 25.0), (4000.0, 30.0)]
 
 
 def main() -> None:

@@ -16,19 +16,13 @@ from _common import out_path, write_json
 
 import matplotlib.pyplot as plt
 from gdmp_jax.demos import make_demo
-from gdmp_jax.hri import LoopConfig, loop_params
+from gdmp_jax.hri import LoopConfig
 from gdmp_jax.io import fit_model
 from gdmp_jax.stability import margins
-from gdmp_jax.tuning import admittance_objective, grid_search, tune_admittance
+from gdmp_jax.tuning import admittance_objective, grid_search, humans_by_delays, tune_admittance
 
 HUMANS = np.array([(300.0, 10.0), (800.0, 20.0), (2000.0, 30.0)])
 DELAYS = np.array([0.0, 0.01, 0.02])
-
-
-def tuning_batch(path):
-    h, d = np.meshgrid(np.arange(len(HUMANS)), np.arange(len(DELAYS)), indexing="ij")
-    return loop_params(path, k_h=HUMANS[h.ravel(), 0], b_h=HUMANS[h.ravel(), 1], t0=DELAYS[d.ravel()],
-                       speed=0.15, s_stop=0.4, tremor=0.5, seed=np.arange(h.size))
 
 
 def main() -> None:
@@ -39,7 +33,7 @@ def main() -> None:
     args = ap.parse_args()
     demo = make_demo("insertion")
     path = fit_model(demo.t, demo.y, 0.006).path
-    batch = tuning_batch(path)
+    batch = humans_by_delays(path, HUMANS, DELAYS, speed=0.15, s_stop=0.4, tremor=0.5)
     config = LoopConfig(duration=args.duration, window=0.25)
     objective = admittance_objective(path, batch, config)
     start = time.perf_counter()

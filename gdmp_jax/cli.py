@@ -147,6 +147,17 @@ def _cmd_margin(args) -> dict:
     }
 
 
+def _task_path(model_file):
+    """The path of a model file, or of the embedded insertion demonstration (Delta = 6 mm)."""
+    from gdmp_jax.demos import make_demo
+    from gdmp_jax.io import fit_model, load_model
+
+    if model_file:
+        return load_model(model_file).path
+    demo = make_demo("insertion")
+    return fit_model(demo.t, demo.y, 0.006).path
+
+
 def _axis(name: str, values) -> list:
     """``LO HI N`` (a linspace) or a single value."""
     if len(values) == 1:
@@ -157,18 +168,12 @@ def _axis(name: str, values) -> list:
 
 
 def _cmd_sweep(args) -> dict:
-    from gdmp_jax.demos import make_demo
     from gdmp_jax.hri import LoopConfig
-    from gdmp_jax.io import fit_model, load_model
     from gdmp_jax.plots import plot_maps
     from gdmp_jax.sweep import margin_map, sweep_loops, write_csv
 
     os.makedirs(args.out, exist_ok=True)
-    if args.model:
-        path = load_model(args.model).path
-    else:
-        demo = make_demo("insertion")
-        path = fit_model(demo.t, demo.y, 0.006).path
+    path = _task_path(args.model)
     grid = {"m": _axis("m", args.m), "b": _axis("b", args.b), "t0": _axis("t0", args.t0),
             "k_h": _axis("kh", args.kh), "b_h": _axis("bh", args.bh)}
     s_stop = args.stop_at * float(path.s_f) if args.task == "stop" else float(path.s_f)
@@ -195,22 +200,14 @@ def _cmd_sweep(args) -> dict:
 
 
 def _cmd_tune(args) -> dict:
-    from gdmp_jax.demos import make_demo
-    from gdmp_jax.hri import LoopConfig, loop_params
-    from gdmp_jax.io import fit_model, load_model
-    from gdmp_jax.tuning import Weights, tune_admittance
+    from gdmp_jax.hri import LoopConfig
+    from gdmp_jax.tuning import Weights, humans_by_delays, tune_admittance
 
-    if args.model:
-        path = load_model(args.model).path
-    else:
-        demo = make_demo("insertion")
-        path = fit_model(demo.t, demo.y, 0.006).path
+    path = _task_path(args.model)
     if len(args.kh) != len(args.bh):
         raise ValueError(f"--kh and --bh must list the same number of humans, got {len(args.kh)} and {len(args.bh)}")
-    humans = np.repeat(np.stack([args.kh, args.bh], axis=1), len(args.t0), axis=0)
-    delays = np.tile(np.asarray(args.t0, dtype=float), len(args.kh))
-    batch = loop_params(path, k_h=humans[:, 0], b_h=humans[:, 1], t0=delays, speed=args.speed,
-                        s_stop=args.stop_at * float(path.s_f), tremor=args.tremor, seed=np.arange(len(delays)))
+    batch = humans_by_delays(path, np.stack([args.kh, args.bh], axis=1), args.t0, speed=args.speed,
+                             s_stop=args.stop_at * float(path.s_f), tremor=args.tremor)
     config = LoopConfig(duration=args.duration, window=0.25, max_delay=max(0.05, max(args.t0)))
     weights = Weights(pm_floor=args.pm_floor)
     result = tune_admittance(path, batch, config, weights, start=(args.m0, args.b0), steps=args.steps, progress=True)

@@ -21,7 +21,10 @@ from gdmp_jax.path import GeometricPath
 from gdmp_jax.sharding import shard_batch
 from gdmp_jax.stability import margins
 
-__all__ = ["GRID_KEYS", "METRIC_NAMES", "sweep_loops", "margin_map", "write_csv"]
+__all__ = ["GRID_KEYS", "METRIC_NAMES", "HUMANS", "sweep_loops", "margin_map", "write_csv"]
+
+#: Eight arm endpoints (K_h [N/m], B_h [N s/m]) spanning relaxed to stiffened humans (facts.md §6).
+HUMANS = ((100.0, 5.0), (300.0, 10.0), (800.0, 20.0), (2000.0, 30.0), (200.0, 15.0), (500.0, 10.0), (1200.0, 25.0), (4000.0, 30.0))
 
 #: The loop parameters a grid may span (see :class:`gdmp_jax.hri.LoopParams`).
 GRID_KEYS = ("m", "b", "t0", "tau", "k_h", "b_h", "speed", "s_start", "s_stop", "tremor", "seed")

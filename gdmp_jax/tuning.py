@@ -25,12 +25,12 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from gdmp_jax.hri import LoopConfig, LoopParams, simulate, validate_params
+from gdmp_jax.hri import LoopConfig, LoopParams, loop_params, simulate, validate_params
 from gdmp_jax.path import GeometricPath
 from gdmp_jax.sharding import spread_batch
 from gdmp_jax.stability import margins
 
-__all__ = ["Weights", "TuningResult", "admittance_objective", "minimise_log", "tune_admittance", "grid_search"]
+__all__ = ["Weights", "TuningResult", "humans_by_delays", "admittance_objective", "minimise_log", "tune_admittance", "grid_search"]
 
 
 class Weights(NamedTuple):
@@ -52,6 +52,21 @@ class TuningResult(NamedTuple):
     objective: float
     history: np.ndarray
     evaluations: int
+
+
+def humans_by_delays(path: GeometricPath, humans, delays, **task) -> LoopParams:
+    """A tuning batch: every human ``(K_h, B_h)`` with every delay, each loop its own tremor seed.
+
+    Parameters
+    ----------
+    humans : (H, 2) stiffness [N/m] and damping [N s/m]. delays : (D,) robot delays [s].
+    **task : further :func:`~gdmp_jax.hri.loop_params` arguments (speed, s_stop, tremor, ...).
+    """
+    humans = np.asarray(humans, dtype=float).reshape(-1, 2)
+    delays = np.asarray(delays, dtype=float).ravel()
+    h, d = np.meshgrid(np.arange(len(humans)), np.arange(len(delays)), indexing="ij")
+    return loop_params(path, k_h=humans[h.ravel(), 0], b_h=humans[h.ravel(), 1], t0=delays[d.ravel()],
+                       seed=np.arange(h.size), **task)
 
 
 def admittance_objective(
