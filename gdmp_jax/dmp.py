@@ -35,6 +35,7 @@ __all__ = [
     "Trajectory",
     "default_gains",
     "scaling",
+    "scaled_path",
     "reference",
     "obstacle_acceleration",
     "rollout",
@@ -108,6 +109,21 @@ def scaling(path: GeometricPath, start, goal, tol: float = 1e-9) -> jax.Array:
     return jnp.where(degenerate, 1.0, wanted / jnp.where(degenerate, 1.0, demo))
 
 
+def scaled_path(path: GeometricPath, s, eta, goal, order: int = 2) -> tuple[jax.Array, ...]:
+    """The scaled path ``y_ref(s) = g + E (y*(s) - g_r)`` and its s-derivatives ``E y*^(k)(s)`` (eq. 14).
+
+    Parameters
+    ----------
+    s : (...) phase. eta, goal : (d,). order : highest derivative, 0 to 3.
+
+    Returns
+    -------
+    tuple of ``order + 1`` arrays of shape ``(..., d)``.
+    """
+    values = evaluate(path, s, order=order)
+    return (goal + eta * (values[0] - path.goal),) + tuple(eta * v for v in values[1:])
+
+
 def reference(path: GeometricPath, s, sdot, sddot, eta, goal):
     """The scaled path ``y_ref = g + E (y*(s) - g_r)`` and its time derivatives (eq. 12, 14).
 
@@ -119,14 +135,9 @@ def reference(path: GeometricPath, s, sdot, sddot, eta, goal):
     -------
     y_ref, ydot_ref, yddot_ref : (..., d); also ``dy_ref/ds = E y*'(s)`` as a fourth output.
     """
-    y, dy, ddy = evaluate(path, s, order=2)
+    y_ref, dy, ddy = scaled_path(path, s, eta, goal, order=2)
     sdot, sddot = sdot[..., None], sddot[..., None]
-    return (
-        goal + eta * (y - path.goal),
-        eta * dy * sdot,
-        eta * (ddy * sdot**2 + dy * sddot),
-        eta * dy,
-    )
+    return y_ref, dy * sdot, ddy * sdot**2 + dy * sddot, dy
 
 
 def obstacle_acceleration(obstacles: SphereObstacles | None, y) -> jax.Array:

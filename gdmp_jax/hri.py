@@ -34,8 +34,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from gdmp_jax import _validation
-from gdmp_jax.dmp import Gains, default_gains, scaling
-from gdmp_jax.path import GeometricPath, evaluate
+from gdmp_jax.dmp import Gains, default_gains, scaled_path, scaling
+from gdmp_jax.path import GeometricPath
 from gdmp_jax.robot.tracking import TrackingRobot
 
 __all__ = ["LoopParams", "LoopConfig", "LoopMetrics", "loop_params", "simulate", "validate_params"]
@@ -246,8 +246,7 @@ def simulate(
     robot = TrackingRobot(config.max_delay, config.dt) if robot is None else robot
 
     def scaled(s, order):
-        vals = evaluate(path, s, order=order)
-        return (goal + eta * (vals[0] - path.goal),) + tuple(eta * v for v in vals[1:])
+        return scaled_path(path, s, eta, goal, order)
 
     def intention(t):
         s_end = jnp.clip(params.s_stop, 0.0, s_f)
