@@ -1,0 +1,361 @@
+"""Minimum-time phase (Sect. 5, eq. 23-26) by gradient descent with optax.
+
+Formulation
+-----------
+The phase is written in normalised time ``tau = t / T_f in [0, 1]`` as
+
+    s(tau) = s_f * int_0^tau v / int_0^1 v,
+
+where ``v >= 0`` is a uniform B-spline with ``n_cells`` cells and positive control points
+``c = exp(theta)``; the two end control points (``degree = 1``) or the two at each end
+(``degree = 2``) are zero. So ``s(0) = 0``, ``s(T_f) = s_f``, ``sdot = 0`` at both ends and
+``sdot >= 0`` hold by construction, and with ``degree = 2`` (chosen whenever a jerk limit is
+given) also ``sddot = 0`` at both ends and a bounded jerk. With ``degree = 1`` ``sddot`` is
+piecewise constant and jumps at the ends: the infimum of problem (23), which without a jerk
+limit is not attained by any profile with ``sddot(0) = 0``.
+
+With ``alpha_k = d^k s / d tau^k`` the k-th time derivative is ``alpha_k / T_f^k``. Every limit
+of (24), (25) and (26) has the form ``|g(s, alpha)| / T_f^p <= limit`` with ``p`` = 1
+(velocities), 2 (accelerations) or 3 (jerk), so for a given shape the smallest feasible
+duration is closed-form,
+
+    T_f(theta) = max over constraints and samples of (|g| / limit)^(1/p),
+
+and the problem (23) becomes the unconstrained minimax ``min_theta log T_f(theta)``. Optax Adam
+minimises a log-sum-exp smoothing of it whose temperature and step size decay geometrically
+(a continuation towards the exact maximum). The finishing step sets ``T_f`` to the exact
+maximum on the output grid, so the returned phase meets every limit there (largest ratio
+exactly 1); it is feasible, not merely penalised.
+
+Constraint groups (columns of :attr:`MinTimePhase.ratios`): phase velocity, acceleration and
+jerk (24); the norms of the task-space velocity and acceleration of the scaled path ``E y*(s)``
+(25); per-coordinate velocity and acceleration of a second path ``q*(s)`` (26): the Panda joint
+path of :func:`gdmp_jax.robot.panda.fit_joint_path`, or any vector path with box limits.
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from gdmp_jax import _validation
+from gdmp_jax.path import GeometricPath, evaluate
+
+__all__ = ["CONSTRAINTS", "Limits", "MinTimePhase", "Schedule", "limits", "min_time_phase", "phase_ratios"]
+
+CONSTRAINTS = ("sdot", "sddot", "sdddot", "task_v", "task_a", "joint_v", "joint_a")
+_ORDERS = (1, 2, 3, 1, 2, 1, 2)
+
+
+class Limits(NamedTuple):
+    """Limits of eq. (24)-(26); ``inf`` switches one off. Leading batch dimensions allowed.
+
+    Attributes
+    ----------
+    sdot, sddot, sdddot : (...) phase velocity [m/s], acceleration, jerk (24).
+    task_v, task_a : (...) norm of the task-space velocity and acceleration (25).
+    joint_v, joint_a : (..., n) per-coordinate velocity and acceleration of the joint path (26).
+    """
+
+    sdot: jax.Array
+    sddot: jax.Array
+    sdddot: jax.Array
+    task_v: jax.Array
+    task_a: jax.Array
+    joint_v: jax.Array
+    joint_a: jax.Array
+
+
+class Schedule(NamedTuple):
+    """Optimiser settings: coarse-to-fine levels, smoothing stages, L-BFGS iterations.
+
+    The spline starts with ``n_cells / 2**(levels - 1)`` cells and is subdivided exactly (the
+    same curve on half the knot spacing) after each level. The smoothing temperature decays
+    geometrically from ``temperature_start`` to ``temperature_end`` over all
+    ``levels * stages_per_level`` stages; each stage runs ``iterations`` L-BFGS steps (memory
+    ``memory``) warm-started from the previous one (continuation).
+    """
+
+    levels: int = 3
+    stages_per_level: int = 4
+    iterations: int = 150
+    temperature_start: float = 3e-2
+    temperature_end: float = 1e-5
+    memory: int = 20
+
+
+class MinTimePhase(NamedTuple):
+    """A minimum-time phase on a uniform time grid.
+
+    Attributes
+    ----------
+    t, s, sdot, sddot, sdddot : (..., M) time and phase derivatives, ``M = n_cells * oversample + 1``.
+    T_f : (...) duration.
+    ratios : (..., M, 7) each constraint group's largest ratio to its limit (order of ``CONSTRAINTS``).
+    max_ratio : (...) the largest of all ratios (1 for a converged, finished solution).
+    """
+
+    t: jax.Array
+    s: jax.Array
+    sdot: jax.Array
+    sddot: jax.Array
+    sdddot: jax.Array
+    T_f: jax.Array
+    ratios: jax.Array
+    max_ratio: jax.Array
+
+
+def limits(sdot=np.inf, sddot=np.inf, sdddot=np.inf, task_v=np.inf, task_a=np.inf, joint_v=np.inf, joint_a=np.inf,
+           n_joints: int = 7) -> Limits:
+    """Build :class:`Limits`, checking that each is > 0 (``inf`` = off) and at least one is set.
+
+    Raises
+    ------
+    ValueError
+        A limit is NaN or <= 0, or no limit bounds the motion (the minimum time would be 0).
+    """
+    values = {}
+    for name, value in zip(CONSTRAINTS, (sdot, sddot, sdddot, task_v, task_a, joint_v, joint_a)):
+        arr = np.asarray(value, dtype=float)
+        if np.any(np.isnan(arr)) or np.any(arr <= 0):
+            raise ValueError(f"limit {name} must be > 0 (inf switches it off), got {arr.ravel()[np.argmax(~(arr > 0))]:g}")
+        if name.startswith("joint") and arr.ndim == 0:
+            arr = np.full(n_joints, float(arr))
+        values[name] = jnp.asarray(arr)
+    if all(np.all(np.isinf(np.asarray(v))) for v in values.values()):
+        raise ValueError("no finite limit given: the minimum time is 0 (set at least one of the limits)")
+    return Limits(**values)
+
+
+def _bspline_tables(degree: int, oversample: int):
+    """Uniform B-spline basis, its u-derivatives and its running integral at ``u = i / oversample``.
+
+    Returns a (4, oversample + 1, degree + 1) array: value, d/du, d2/du2, int_0^u.
+    """
+    u = np.arange(oversample + 1) / oversample
+    if degree == 1:
+        tables = [np.stack([1 - u, u], -1), np.stack([-np.ones_like(u), np.ones_like(u)], -1),
+                  np.zeros((len(u), 2)), np.stack([u - u**2 / 2, u**2 / 2], -1)]
+    elif degree == 2:
+        tables = [np.stack([(1 - u) ** 2 / 2, 0.5 + u - u**2, u**2 / 2], -1),
+                  np.stack([u - 1, 1 - 2 * u, u], -1),
+                  np.broadcast_to([1.0, -2.0, 1.0], (len(u), 3)),
+                  np.stack([(1 - (1 - u) ** 3) / 6, u / 2 + u**2 / 2 - u**3 / 3, u**3 / 6], -1)]
+    else:
+        raise ValueError(f"degree must be 1 or 2, got {degree}")
+    return np.stack(tables)
+
+
+def _control_points(theta, degree: int):
+    """``n_cells + degree`` control points: ``degree`` zeros at each end, ``exp(theta)`` between."""
+    zeros = jnp.zeros(degree, theta.dtype)
+    return jnp.concatenate([zeros, jnp.exp(theta), zeros])
+
+
+def _shape(theta, s_f, degree: int, oversample: int):
+    """Phase ``s`` and ``alpha_k = d^k s / d tau^k`` (k = 1, 2, 3) at the M output samples."""
+    c = _control_points(theta, degree)
+    n_cells = c.shape[0] - degree
+    tables = jnp.asarray(_bspline_tables(degree, oversample), theta.dtype)
+    windows = jnp.stack([c[j: j + n_cells] for j in range(degree + 1)], -1)  # (n_cells, degree + 1)
+    value, d1, d2, integral = (jnp.einsum("kj,uj->ku", windows, tab[:-1]) for tab in tables)
+    h = 1.0 / n_cells
+    cell_integral = h * windows @ tables[3, -1]
+    before = jnp.concatenate([jnp.zeros(1, c.dtype), jnp.cumsum(cell_integral)[:-1]])
+    running = before[:, None] + h * integral
+    total = jnp.sum(cell_integral)
+    last = lambda tab: windows[-1] @ tab[-1]  # noqa: E731  (the final sample, u = 1 of the last cell)
+    flat = lambda a, end: jnp.concatenate([a.reshape(-1), end[None]])  # noqa: E731
+    scale = s_f / total
+    s = scale * flat(running, total)
+    alpha1 = scale * flat(value, last(tables[0]))
+    alpha2 = scale * n_cells * flat(d1, last(tables[1]))
+    alpha3 = scale * n_cells**2 * flat(d2, last(tables[2]))
+    return s, alpha1, alpha2, alpha3
+
+
+def _log_required(theta, path, eta, joint_path, lim: Limits, degree: int, oversample: int):
+    """``log`` of the duration each constraint group needs at each sample: (M, 7)."""
+    s, a1, a2, a3 = _shape(theta, path.s_f, degree, oversample)
+    _, dy, ddy = evaluate(path, s, order=2)
+    dy, ddy = eta * dy, eta * ddy
+    sq = lambda x: jnp.sum(x**2, axis=-1)  # noqa: E731  (squared norms: smooth where the vector vanishes)
+    g2 = [(a1 / lim.sdot) ** 2, (a2 / lim.sddot) ** 2, (a3 / lim.sdddot) ** 2,
+          sq(dy * a1[:, None]) / lim.task_v**2,
+          sq(ddy * a1[:, None] ** 2 + dy * a2[:, None]) / lim.task_a**2]
+    if joint_path is None:
+        g2 += [jnp.zeros_like(a1)] * 2
+    else:
+        _, dq, ddq = evaluate(joint_path, s, order=2)
+        g2 += [jnp.max((dq * a1[:, None] / lim.joint_v) ** 2, -1),
+               jnp.max(((ddq * a1[:, None] ** 2 + dq * a2[:, None]) / lim.joint_a) ** 2, -1)]
+    tiny = jnp.finfo(theta.dtype).tiny
+    return jnp.stack([jnp.log(x + tiny) / (2 * p) for x, p in zip(g2, _ORDERS)], -1)
+
+
+def _subdivide(theta, degree: int):
+    """The same B-spline on half the knot spacing (midpoints for degree 1, Chaikin for degree 2)."""
+    c = _control_points(theta, degree)
+    if degree == 1:
+        finer = jnp.stack([c[:-1], 0.5 * (c[:-1] + c[1:])], -1).reshape(-1)[1:]
+    else:
+        finer = jnp.stack([0.75 * c[:-1] + 0.25 * c[1:], 0.25 * c[:-1] + 0.75 * c[1:]], -1).reshape(-1)[2:-2]
+    return jnp.log(finer)
+
+
+def _minimise(theta, required, eps, schedule: Schedule):
+    """``iterations`` L-BFGS steps on ``eps * logsumexp(required / eps)`` (a smooth max)."""
+    optimiser = optax.lbfgs(memory_size=schedule.memory)
+    objective = lambda x: eps * jax.nn.logsumexp(required(x) / eps)  # noqa: E731
+    value_and_grad = optax.value_and_grad_from_state(objective)
+
+    def step(carry, _):
+        x, state = carry
+        value, grad = value_and_grad(x, state=state)
+        updates, state = optimiser.update(grad, state, x, value=value, grad=grad, value_fn=objective)
+        return (optax.apply_updates(x, updates), state), None
+
+    (theta, _), _ = jax.lax.scan(step, (theta, optimiser.init(theta)), None, length=schedule.iterations)
+    return theta
+
+
+def _solve_single(path, eta, joint_path, lim, degree, n_cells, oversample, schedule: Schedule):
+    dtype = path.weights.dtype
+    temperatures = np.geomspace(schedule.temperature_start, schedule.temperature_end,
+                                schedule.levels * schedule.stages_per_level).reshape(schedule.levels, -1)
+    theta = jnp.zeros(n_cells // 2 ** (schedule.levels - 1) - degree, dtype)
+    for level, level_temperatures in enumerate(temperatures):
+        if level:
+            theta = _subdivide(theta, degree)
+        required = functools.partial(_log_required, path=path, eta=eta, joint_path=joint_path, lim=lim, degree=degree,
+                                     oversample=oversample)
+        theta, _ = jax.lax.scan(lambda x, eps: (_minimise(x, required, eps, schedule), None), theta,
+                                jnp.asarray(level_temperatures, dtype))
+    log_need = required(theta)
+    T_f = jnp.exp(jnp.max(log_need))
+    s, a1, a2, a3 = _shape(theta, path.s_f, degree, oversample)
+    ratios = jnp.exp(jnp.asarray(_ORDERS, dtype) * (log_need - jnp.log(T_f)))
+    ratios = jnp.where(ratios < 1e-150, 0.0, ratios)
+    t = T_f * jnp.linspace(0.0, 1.0, s.shape[0], dtype=dtype)
+    return MinTimePhase(t=t, s=s, sdot=a1 / T_f, sddot=a2 / T_f**2, sdddot=a3 / T_f**3, T_f=T_f, ratios=ratios,
+                        max_ratio=jnp.max(ratios))
+
+
+@functools.partial(jax.jit, static_argnames=("degree", "n_cells", "oversample", "schedule", "batch_dims"))
+def _solve(path, eta, joint_path, lim, degree, n_cells, oversample, schedule, batch_dims):
+    fn = functools.partial(_solve_single, degree=degree, n_cells=n_cells, oversample=oversample, schedule=schedule)
+    for _ in range(batch_dims):
+        fn = jax.vmap(fn)
+    return fn(path, eta, joint_path, lim)
+
+
+def min_time_phase(path: GeometricPath, lim: Limits, eta=None, joint_path: GeometricPath | None = None,
+                   n_cells: int = 256, oversample: int = 4, degree: int | None = None,
+                   schedule: Schedule = Schedule()) -> MinTimePhase:
+    """Minimum-time rest-to-rest phase along ``path`` under the limits (eq. 23-26).
+
+    Parameters
+    ----------
+    path : GeometricPath ``y*(s)``; a leading batch dimension on its arrays solves a batch.
+    lim : Limits (see :func:`limits`); its leading dimensions are the batch dimensions, and
+        every other argument is broadcast to them.
+    eta : (..., d) scaling ``E`` of eq. (9), (25); default ones.
+    joint_path : GeometricPath ``q*(s)`` over the same ``s`` (needed for finite joint limits).
+    n_cells : B-spline cells in normalised time. oversample : output samples per cell (the
+        limits are enforced on this grid; between samples the error is second order).
+    degree : 1 (piecewise-constant ``sddot``) or 2 (continuous ``sddot``, bounded jerk);
+        default 2 when a jerk limit is finite, else 1. Pass it explicitly under ``jit``.
+    schedule : Schedule of the optimiser.
+
+    Returns
+    -------
+    MinTimePhase with leading dimensions those of ``lim``.
+
+    Raises
+    ------
+    ValueError
+        No finite limit, joint limits without a joint path, a jerk limit with ``degree = 1``,
+        a non-positive ``s_f``, or bad grid sizes.
+    """
+    batch_shape = jnp.broadcast_shapes(jnp.shape(lim.sdot), path.weights.shape[:-2])
+    concrete = _validation.is_concrete(lim, path, joint_path, eta)
+    if concrete:
+        joint_limited = np.any(np.isfinite(np.asarray(lim.joint_v))) or np.any(np.isfinite(np.asarray(lim.joint_a)))
+        if joint_path is None and joint_limited:
+            raise ValueError("joint limits (joint_v, joint_a) are set but no joint_path q*(s) is given")
+        if np.any(np.asarray(path.s_f) <= 0):
+            raise ValueError(f"path.s_f must be > 0, got {np.min(np.asarray(path.s_f)):g}")
+        jerk_limited = bool(np.any(np.isfinite(np.asarray(lim.sdddot))))
+        degree = (2 if jerk_limited else 1) if degree is None else degree
+        if jerk_limited and degree == 1:
+            raise ValueError("a jerk limit (sdddot) needs degree=2: with degree=1 sddot jumps")
+    elif degree is None:
+        raise ValueError("degree must be given when min_time_phase is traced (1 without a jerk limit, 2 with one)")
+    if degree not in (1, 2):
+        raise ValueError(f"degree must be 1 or 2, got {degree}")
+    coarsest = n_cells / 2 ** (schedule.levels - 1)
+    if coarsest < 8 or coarsest != int(coarsest) or oversample < 1:
+        raise ValueError(f"n_cells must be a multiple of 2**(levels - 1) with at least 8 cells on the coarsest level, "
+                         f"and oversample >= 1; got n_cells={n_cells}, levels={schedule.levels}, oversample={oversample}")
+    if joint_path is None:
+        lim = lim._replace(joint_v=jnp.ones(1), joint_a=jnp.ones(1))
+    d = path.weights.shape[-1]
+    eta = jnp.ones(d, path.weights.dtype) if eta is None else jnp.asarray(eta, path.weights.dtype)
+
+    dtype = path.weights.dtype
+    lim = Limits(*(_broadcast(jnp.asarray(x, dtype), batch_shape, core) for x, core in zip(lim, (0,) * 5 + (1, 1))))
+    eta = _broadcast(eta, batch_shape, 1)
+    path = _broadcast_path(path, batch_shape)
+    joint_path = None if joint_path is None else _broadcast_path(joint_path, batch_shape)
+    return _solve(path, eta, joint_path, lim, degree, n_cells, oversample, schedule, len(batch_shape))
+
+
+def _broadcast(x, batch_shape, core_ndim: int):
+    return jnp.broadcast_to(x, batch_shape + jnp.shape(x)[jnp.ndim(x) - core_ndim:])
+
+
+def _broadcast_path(path: GeometricPath, batch_shape) -> GeometricPath:
+    if path.weights.ndim > 2:
+        return path
+    return jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, batch_shape + jnp.shape(x)), path)
+
+
+def phase_ratios(t, s, path: GeometricPath, lim: Limits, eta=None, joint_path: GeometricPath | None = None):
+    """Constraint ratios of a sampled phase ``s(t)``, by finite differences of ``s`` alone.
+
+    An independent check of a planned phase: ``sdot``, ``sddot``, ``sdddot`` are central finite
+    differences of ``s`` on the uniform grid ``t``, not the planner's own derivatives.
+
+    Parameters
+    ----------
+    t : (M,) uniform time grid. s : (M,) phase. Other arguments as :func:`min_time_phase`
+    (one problem, no batch dimensions).
+
+    Returns
+    -------
+    (M - 4, 7) ratios at the interior samples (order of ``CONSTRAINTS``).
+    """
+    t, s = np.asarray(t, float), np.asarray(s, float)
+    dt = t[1] - t[0]
+    sd = (s[3:-1] - s[1:-3]) / (2 * dt)
+    sdd = (s[3:-1] - 2 * s[2:-2] + s[1:-3]) / dt**2
+    sddd = (s[4:] - 2 * s[3:-1] + 2 * s[1:-3] - s[:-4]) / (2 * dt**3)
+    mid = s[2:-2]
+    eta = np.ones(path.weights.shape[-1]) if eta is None else np.asarray(eta)
+    _, dy, ddy = (np.asarray(x) for x in evaluate(path, jnp.asarray(mid), order=2))
+    dy, ddy = eta * dy, eta * ddy
+    cols = [np.abs(sd) / lim.sdot, np.abs(sdd) / lim.sddot, np.abs(sddd) / lim.sdddot,
+            np.linalg.norm(dy * sd[:, None], axis=-1) / lim.task_v,
+            np.linalg.norm(ddy * sd[:, None] ** 2 + dy * sdd[:, None], axis=-1) / lim.task_a]
+    if joint_path is None:
+        cols += [np.zeros_like(sd)] * 2
+    else:
+        _, dq, ddq = (np.asarray(x) for x in evaluate(joint_path, jnp.asarray(mid), order=2))
+        cols += [np.max(np.abs(dq * sd[:, None]) / np.asarray(lim.joint_v), -1),
+                 np.max(np.abs(ddq * sd[:, None] ** 2 + dq * sdd[:, None]) / np.asarray(lim.joint_a), -1)]
+    return np.stack([np.asarray(c, float) for c in cols], -1)
