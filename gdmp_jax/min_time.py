@@ -49,7 +49,6 @@ from gdmp_jax.path import GeometricPath, evaluate
 __all__ = ["CONSTRAINTS", "Limits", "MinTimePhase", "Schedule", "limits", "min_time_phase", "phase_ratios"]
 
 CONSTRAINTS = ("sdot", "sddot", "sdddot", "task_v", "task_a", "joint_v", "joint_a")
-_ORDERS = (1, 2, 3, 1, 2, 1, 2)
 
 
 class Limits(NamedTuple):
@@ -81,11 +80,11 @@ class Schedule(NamedTuple):
     ``memory``) warm-started from the previous one (continuation).
     """
 
-    levels: int = 3
+    levels: int = 5
     stages_per_level: int = 4
     iterations: int = 150
     temperature_start: float = 3e-2
-    temperature_end: float = 1e-5
+    temperature_end: float = 1e-4
     memory: int = 20
 
 
@@ -179,23 +178,47 @@ def _shape(theta, s_f, degree: int, oversample: int):
     return s, alpha1, alpha2, alpha3
 
 
-def _log_required(theta, path, eta, joint_path, lim: Limits, degree: int, oversample: int):
-    """``log`` of the duration each constraint group needs at each sample: (M, 7)."""
+def _squared_ratios(theta, path, eta, joint_path, lim: Limits, degree: int, oversample: int):
+    """Squared ratio of every constrained quantity to its limit at each sample, for ``T_f = 1``.
+
+    Returns (M, 5 + 2 n) columns: phase velocity, acceleration, jerk, task velocity and
+    acceleration norms, then the ``n`` joint velocities and the ``n`` joint accelerations (each
+    coordinate its own column, so that the smooth maximum sees no inner ``max``).
+    """
     s, a1, a2, a3 = _shape(theta, path.s_f, degree, oversample)
     _, dy, ddy = evaluate(path, s, order=2)
     dy, ddy = eta * dy, eta * ddy
-    sq = lambda x: jnp.sum(x**2, axis=-1)  # noqa: E731  (squared norms: smooth where the vector vanishes)
-    g2 = [(a1 / lim.sdot) ** 2, (a2 / lim.sddot) ** 2, (a3 / lim.sdddot) ** 2,
-          sq(dy * a1[:, None]) / lim.task_v**2,
-          sq(ddy * a1[:, None] ** 2 + dy * a2[:, None]) / lim.task_a**2]
-    if joint_path is None:
-        g2 += [jnp.zeros_like(a1)] * 2
-    else:
+    sq = lambda x: jnp.sum(x**2, axis=-1, keepdims=True)  # noqa: E731  (squared norms: smooth where x vanishes)
+    columns = [((a1 / lim.sdot) ** 2)[:, None], ((a2 / lim.sddot) ** 2)[:, None], ((a3 / lim.sdddot) ** 2)[:, None],
+               sq(dy * a1[:, None]) / lim.task_v**2, sq(ddy * a1[:, None] ** 2 + dy * a2[:, None]) / lim.task_a**2]
+    if joint_path is not None:
         _, dq, ddq = evaluate(joint_path, s, order=2)
-        g2 += [jnp.max((dq * a1[:, None] / lim.joint_v) ** 2, -1),
-               jnp.max(((ddq * a1[:, None] ** 2 + dq * a2[:, None]) / lim.joint_a) ** 2, -1)]
-    tiny = jnp.finfo(theta.dtype).tiny
-    return jnp.stack([jnp.log(x + tiny) / (2 * p) for x, p in zip(g2, _ORDERS)], -1)
+        columns += [(dq * a1[:, None] / lim.joint_v) ** 2, ((ddq * a1[:, None] ** 2 + dq * a2[:, None]) / lim.joint_a) ** 2]
+    return jnp.concatenate(columns, -1)
+
+
+def _column_orders(n_columns: int, dtype):
+    n_joints = (n_columns - 5) // 2
+    return jnp.asarray((1, 2, 3, 1, 2) + (1,) * n_joints + (2,) * n_joints, dtype)
+
+
+def _log_required(theta, *args):
+    """``log`` of the duration each constrained quantity needs at each sample: (M, 5 + 2 n).
+
+    A squared ratio below 1e-30 never binds (it would ask for ``T_f < 1e-5`` s); the floor keeps
+    the logarithm and its gradient finite where a quantity vanishes (path ends, unset limits).
+    """
+    squared = _squared_ratios(theta, *args)
+    return jnp.log(squared + 1e-30) / (2 * _column_orders(squared.shape[-1], theta.dtype))
+
+
+def _group_ratios(ratios):
+    """(M, 5 + 2 n) per-quantity ratios to (M, 7) per-group maxima (order of ``CONSTRAINTS``)."""
+    n_joints = (ratios.shape[-1] - 5) // 2
+    if n_joints == 0:
+        return jnp.concatenate([ratios, jnp.zeros(ratios.shape[:-1] + (2,), ratios.dtype)], -1)
+    joints = [jnp.max(ratios[..., 5:5 + n_joints], -1, keepdims=True), jnp.max(ratios[..., 5 + n_joints:], -1, keepdims=True)]
+    return jnp.concatenate([ratios[..., :5], *joints], -1)
 
 
 def _subdivide(theta, degree: int):
@@ -229,18 +252,17 @@ def _solve_single(path, eta, joint_path, lim, degree, n_cells, oversample, sched
     temperatures = np.geomspace(schedule.temperature_start, schedule.temperature_end,
                                 schedule.levels * schedule.stages_per_level).reshape(schedule.levels, -1)
     theta = jnp.zeros(n_cells // 2 ** (schedule.levels - 1) - degree, dtype)
+    problem = (path, eta, joint_path, lim, degree, oversample)
+    required = lambda x: _log_required(x, *problem)  # noqa: E731
     for level, level_temperatures in enumerate(temperatures):
         if level:
             theta = _subdivide(theta, degree)
-        required = functools.partial(_log_required, path=path, eta=eta, joint_path=joint_path, lim=lim, degree=degree,
-                                     oversample=oversample)
         theta, _ = jax.lax.scan(lambda x, eps: (_minimise(x, required, eps, schedule), None), theta,
                                 jnp.asarray(level_temperatures, dtype))
-    log_need = required(theta)
-    T_f = jnp.exp(jnp.max(log_need))
+    T_f = jnp.exp(jnp.max(required(theta)))
     s, a1, a2, a3 = _shape(theta, path.s_f, degree, oversample)
-    ratios = jnp.exp(jnp.asarray(_ORDERS, dtype) * (log_need - jnp.log(T_f)))
-    ratios = jnp.where(ratios < 1e-150, 0.0, ratios)
+    squared = _squared_ratios(theta, *problem)
+    ratios = _group_ratios(jnp.sqrt(squared) / T_f ** _column_orders(squared.shape[-1], dtype))
     t = T_f * jnp.linspace(0.0, 1.0, s.shape[0], dtype=dtype)
     return MinTimePhase(t=t, s=s, sdot=a1 / T_f, sddot=a2 / T_f**2, sdddot=a3 / T_f**3, T_f=T_f, ratios=ratios,
                         max_ratio=jnp.max(ratios))
@@ -255,7 +277,7 @@ def _solve(path, eta, joint_path, lim, degree, n_cells, oversample, schedule, ba
 
 
 def min_time_phase(path: GeometricPath, lim: Limits, eta=None, joint_path: GeometricPath | None = None,
-                   n_cells: int = 256, oversample: int = 4, degree: int | None = None,
+                   n_cells: int = 512, oversample: int = 4, degree: int | None = None,
                    schedule: Schedule = Schedule()) -> MinTimePhase:
     """Minimum-time rest-to-rest phase along ``path`` under the limits (eq. 23-26).
 
