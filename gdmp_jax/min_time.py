@@ -125,10 +125,10 @@ def limits(sdot=np.inf, sddot=np.inf, sdddot=np.inf, task_v=np.inf, task_a=np.in
             raise ValueError(f"limit {name} must be > 0 (inf switches it off), got {arr.ravel()[np.argmax(~(arr > 0))]:g}")
         if name.startswith("joint") and arr.ndim == 0:
             arr = np.full(n_joints, float(arr))
-        values[name] = jnp.asarray(arr)
-    if all(np.all(np.isinf(np.asarray(v))) for v in values.values()):
+        values[name] = arr
+    if all(np.all(np.isinf(v)) for v in values.values()):
         raise ValueError("no finite limit given: the minimum time is 0 (set at least one of the limits)")
-    return Limits(**values)
+    return Limits(**{name: jnp.asarray(v) for name, v in values.items()})
 
 
 def _bspline_tables(degree: int, oversample: int):
@@ -304,7 +304,8 @@ def min_time_phase(path: GeometricPath, lim: Limits, eta=None, joint_path: Geome
         No finite limit, joint limits without a joint path, a jerk limit with ``degree = 1``,
         a non-positive ``s_f``, or bad grid sizes.
     """
-    batch_shape = jnp.broadcast_shapes(jnp.shape(lim.sdot), path.weights.shape[:-2])
+    batch_shape = jnp.broadcast_shapes(path.weights.shape[:-2], *(jnp.shape(x) for x in lim[:5]),
+                                       *(jnp.shape(x)[:-1] for x in lim[5:]))
     concrete = _validation.is_concrete(lim, path, joint_path, eta)
     if concrete:
         joint_limited = np.any(np.isfinite(np.asarray(lim.joint_v))) or np.any(np.isfinite(np.asarray(lim.joint_a)))
