@@ -49,14 +49,17 @@ def _quality_json(path, samples) -> dict:
 
 
 def _cmd_fit(args) -> dict:
-    from gdmp_jax.io import fit_model, load_demo, save_model
+    from gdmp_jax.io import fit_model, load_demo, save_model, with_joint_path
 
     t, y = load_demo(args.demo)
     if args.n_basis < 2:
         raise ValueError(f"--n-basis must be >= 2, got {args.n_basis}")
     model = fit_model(t, y, args.delta, n_basis=args.n_basis, append_last=args.append_last)
+    if args.panda:
+        model = with_joint_path(model)
     save_model(args.output, model)
-    return {"model": args.output, "delta": args.delta, "n_basis": args.n_basis, **_quality_json(model.path, model.samples)}
+    return {"model": args.output, "delta": args.delta, "n_basis": args.n_basis, "joint_data": model.joints is not None,
+            **_quality_json(model.path, model.samples)}
 
 
 def _cmd_reproduce(args) -> dict:
@@ -74,6 +77,68 @@ def _cmd_reproduce(args) -> dict:
     header = ["t", "x", "y", "z", "vx", "vy", "vz", "ax", "ay", "az"]
     _write_csv(args.output, header, cols)
     return {"output": args.output, "steps": int(traj.t.shape[0]), "duration_s": float(traj.t[-1] - traj.t[0])}
+
+
+def _plan(model, args):
+    """The min-time phase of ``model`` under the limits named in ``args`` (eq. 23-26)."""
+    from gdmp_jax.min_time import limits, min_time_phase
+    from gdmp_jax.robot.panda import QDDOT_MAX, QDOT_MAX
+
+    joint_limits = getattr(args, "panda_joint_limits", False)
+    if joint_limits and model.joints is None:
+        raise ValueError("--panda-joint-limits needs a model with joint data: fit it with 'gdmp fit --panda'")
+    option = lambda value: np.inf if value is None else value  # noqa: E731
+    lim = limits(sdot=option(args.sdot_max), sddot=option(args.sddot_max), sdddot=option(args.sdddot_max),
+                 task_v=option(args.task_vmax), task_a=option(args.task_amax),
+                 joint_v=QDOT_MAX if joint_limits else np.inf, joint_a=QDDOT_MAX if joint_limits else np.inf)
+    return min_time_phase(model.path, lim, joint_path=model.joints if joint_limits else None, n_cells=args.n_cells)
+
+
+def _plan_json(result) -> dict:
+    from gdmp_jax.min_time import binding
+
+    return {"T_f": float(result.T_f), "max_ratio": float(result.max_ratio), "binding": binding(result)}
+
+
+def _cmd_plan(args) -> dict:
+    from gdmp_jax.io import load_model
+    from gdmp_jax.plots import plot_constraint_ratios, plot_phase_profiles
+
+    model = load_model(args.model)
+    result = _plan(model, args)
+    _write_csv(args.output, ["t", "s", "sdot", "sddot", "sdddot"],
+               [result.t, result.s, result.sdot, result.sddot, result.sdddot])
+    summary = {"output": args.output, **_plan_json(result)}
+    if args.figures:
+        os.makedirs(args.figures, exist_ok=True)
+        summary["figures"] = [
+            plot_phase_profiles({"min-time": (result.t, result.s)}, os.path.join(args.figures, "phase.png")),
+            plot_constraint_ratios(result, os.path.join(args.figures, "ratios.png")),
+        ]
+    return summary
+
+
+def _demo_min_time(model, out_dir, figures) -> dict:
+    """The min-time replay (eq. 23-26) under the phase limits and the Panda joint limits."""
+    from argparse import Namespace
+
+    from gdmp_jax.dmp import rollout
+    from gdmp_jax.io import with_joint_path
+    from gdmp_jax.phase import original_phase
+    from gdmp_jax.plots import plot_constraint_ratios, plot_phase_profiles
+
+    model = with_joint_path(model)
+    limits = Namespace(sdot_max=0.5, sddot_max=10.0, sdddot_max=100.0, task_vmax=None, task_amax=None,
+                       panda_joint_limits=True, n_cells=512)
+    result = _plan(model, limits)
+    original = original_phase(model.samples)
+    replay = rollout(model.path, result.phase, model.path.start, model.path.goal)
+    figures.append(plot_phase_profiles({"demonstration": (original.t, original.s), "min-time (24) + (26)": (result.t, result.s)},
+                                       os.path.join(out_dir, "min_time_phase.png")))
+    figures.append(plot_constraint_ratios(result, os.path.join(out_dir, "min_time_ratios.png")))
+    T_demo = float(original.t[-1] - original.t[0])
+    return {**_plan_json(result), "T_demonstration": T_demo, "reduction": 1 - float(result.T_f) / T_demo,
+            "replay_goal_error_m": float(np.linalg.norm(np.asarray(replay.y[-1]) - np.asarray(model.path.goal)))}
 
 
 def _demo_comanipulation(path, out_dir, figures) -> dict:
@@ -120,10 +185,12 @@ def _cmd_demo(args) -> dict:
     adaptation = spatial_adaptation(model)
     figures.append(plot_spatial_adaptation(adaptation, os.path.join(args.out, "spatial_adaptation.png")))
     comanipulation = _demo_comanipulation(model.path, args.out, figures)
+    min_time = _demo_min_time(model, args.out, figures)
     summary = {
         "demo": {"kind": args.kind, "samples": int(demo.t.shape[0]), "duration_s": float(demo.t[-1])},
         "comanipulation": comanipulation,
         "fit": {"delta": args.delta, **_quality_json(model.path, model.samples)},
+        "min_time": min_time,
         "reproduction": adaptation.metrics,
         "figures": figures,
         "wall_time_s": round(time.perf_counter() - start_time, 2),
@@ -242,8 +309,22 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--delta", type=float, required=True, help="spatial period Delta [m]")
     p.add_argument("--n-basis", type=int, default=22, help="number of RBFs (default 22)")
     p.add_argument("--append-last", action="store_true", help="append the final raw point")
+    p.add_argument("--panda", action="store_true", help="add the Panda joint path q*(s) by IK (for 'gdmp plan --panda-joint-limits')")
     p.add_argument("-o", "--output", required=True, help="model file (.npz)")
     p.set_defaults(run=_cmd_fit)
+
+    p = sub.add_parser("plan", help="minimum-time phase under phase, task-space and Panda joint limits (eq. 23-26)")
+    p.add_argument("model", help="model file written by 'gdmp fit'")
+    p.add_argument("--sdot-max", type=float, metavar="V", help="phase velocity limit [m/s]")
+    p.add_argument("--sddot-max", type=float, metavar="A", help="phase acceleration limit [m/s^2]")
+    p.add_argument("--sdddot-max", type=float, metavar="J", help="phase jerk limit [m/s^3]")
+    p.add_argument("--task-vmax", type=float, metavar="V", help="task-space speed limit ||eta y*' sdot|| [m/s]")
+    p.add_argument("--task-amax", type=float, metavar="A", help="task-space acceleration limit [m/s^2]")
+    p.add_argument("--panda-joint-limits", action="store_true", help="the Panda joint velocity and acceleration limits")
+    p.add_argument("--n-cells", type=int, default=512, help="spline cells in time (a multiple of 16, default 512)")
+    p.add_argument("--figures", metavar="DIR", help="also write phase.png and ratios.png to DIR")
+    p.add_argument("-o", "--output", required=True, help="output CSV: t,s,sdot,sddot,sdddot")
+    p.set_defaults(run=_cmd_plan)
 
     p = sub.add_parser("reproduce", help="roll a saved GDMP out under the original timing law")
     p.add_argument("model", help="model file written by 'gdmp fit'")

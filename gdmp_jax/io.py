@@ -11,8 +11,9 @@ Models
 ------
 A fitted GDMP is saved as a NumPy ``.npz`` archive: the arrays of the
 :class:`~gdmp_jax.path.GeometricPath` and of the :class:`~gdmp_jax.sampling.SpatialSamples`
-(so the original timing law can be replayed), with ``delta`` and a format version. Arrays are
-stored as they are, so loading gives back the same bits.
+(so the original timing law can be replayed), with ``delta`` and a format version; a model
+with joint data also stores the Panda joint path ``q*(s)`` (``joint_*`` arrays, eq. 26). Arrays
+are stored as they are, so loading gives back the same bits.
 """
 
 from __future__ import annotations
@@ -27,17 +28,36 @@ from gdmp_jax.basis import RBFBasis
 from gdmp_jax.path import GeometricPath, fit_path
 from gdmp_jax.sampling import SpatialSamples, spatial_sampling
 
-__all__ = ["GDMPModel", "load_demo", "fit_model", "save_model", "load_model"]
+__all__ = ["GDMPModel", "load_demo", "fit_model", "save_model", "load_model", "with_joint_path"]
 
 MODEL_FORMAT = 1
 
 
 class GDMPModel(NamedTuple):
-    """A fitted GDMP: its path, the spatial samples it was fitted to, and ``delta``."""
+    """A fitted GDMP: its path, the spatial samples it was fitted to, ``delta``, and optionally
+    the Panda joint path ``q*(s)`` (:func:`with_joint_path`)."""
 
     path: GeometricPath
     samples: SpatialSamples
     delta: float
+    joints: GeometricPath | None = None
+
+
+def with_joint_path(model: GDMPModel) -> GDMPModel:
+    """``model`` with the Panda joint path ``q*(s)`` added (IK at the spatial samples, eq. 26)."""
+    from gdmp_jax.robot.panda import fit_joint_path
+
+    return model._replace(joints=fit_joint_path(model.samples, model.path))
+
+
+def _path_arrays(prefix: str, path: GeometricPath) -> dict:
+    return {f"{prefix}weights": path.weights, f"{prefix}centres": path.basis.centres, f"{prefix}widths": path.basis.widths,
+            f"{prefix}s_f": path.s_f, f"{prefix}start": path.start, f"{prefix}goal": path.goal}
+
+
+def _path_from(prefix: str, j: dict) -> GeometricPath:
+    return GeometricPath(weights=j[f"{prefix}weights"], basis=RBFBasis(centres=j[f"{prefix}centres"], widths=j[f"{prefix}widths"]),
+                         s_f=j[f"{prefix}s_f"], start=j[f"{prefix}start"], goal=j[f"{prefix}goal"])
 
 
 def _split_columns(name: str, table: np.ndarray):
@@ -109,16 +129,12 @@ def fit_model(t, y, delta: float, n_basis: int = 22, append_last: bool = False) 
 
 def save_model(filename: str | os.PathLike, model: GDMPModel) -> None:
     """Write ``model`` to an ``.npz`` file (see the module docstring)."""
-    p, smp = model.path, model.samples
+    smp = model.samples
     arrays = {
         "format": np.array(MODEL_FORMAT),
         "delta": np.array(model.delta),
-        "weights": p.weights,
-        "centres": p.basis.centres,
-        "widths": p.basis.widths,
-        "s_f": p.s_f,
-        "start": p.start,
-        "goal": p.goal,
+        **_path_arrays("", model.path),
+        **({} if model.joints is None else _path_arrays("joint_", model.joints)),
         "samples_s": smp.s,
         "samples_y": smp.y,
         "samples_t": smp.t,
@@ -147,16 +163,11 @@ def load_model(filename: str | os.PathLike) -> GDMPModel:
         if int(arrays["format"]) != MODEL_FORMAT:
             raise ValueError(f"model file {name!r} has format {int(arrays['format'])}, expected {MODEL_FORMAT}")
         j = {k: jnp.asarray(v) for k, v in arrays.items()}
-        path = GeometricPath(
-            weights=j["weights"],
-            basis=RBFBasis(centres=j["centres"], widths=j["widths"]),
-            s_f=j["s_f"],
-            start=j["start"],
-            goal=j["goal"],
-        )
+        path = _path_from("", j)
+        joints = _path_from("joint_", j) if "joint_weights" in j else None
         samples = SpatialSamples(
             s=j["samples_s"], y=j["samples_y"], t=j["samples_t"], count=j["samples_count"], overflow=j["samples_overflow"]
         )
     except KeyError as exc:
         raise ValueError(f"model file {name!r} lacks the field {exc.args[0]!r}") from exc
-    return GDMPModel(path=path, samples=samples, delta=float(arrays["delta"]))
+    return GDMPModel(path=path, samples=samples, delta=float(arrays["delta"]), joints=joints)

@@ -45,8 +45,9 @@ import optax
 
 from gdmp_jax import _validation
 from gdmp_jax.path import GeometricPath, evaluate
+from gdmp_jax.phase import Phase
 
-__all__ = ["CONSTRAINTS", "Limits", "MinTimePhase", "Schedule", "limits", "min_time_phase", "phase_ratios"]
+__all__ = ["CONSTRAINTS", "Limits", "MinTimePhase", "Schedule", "binding", "limits", "min_time_phase", "phase_ratios"]
 
 CONSTRAINTS = ("sdot", "sddot", "sdddot", "task_v", "task_a", "joint_v", "joint_a")
 
@@ -107,6 +108,11 @@ class MinTimePhase(NamedTuple):
     T_f: jax.Array
     ratios: jax.Array
     max_ratio: jax.Array
+
+    @property
+    def phase(self) -> Phase:
+        """The phase as a :class:`~gdmp_jax.phase.Phase` (uniform grid) for :func:`gdmp_jax.dmp.rollout`."""
+        return Phase(t=self.t, s=self.s, sdot=self.sdot, sddot=self.sddot)
 
 
 def limits(sdot=np.inf, sddot=np.inf, sdddot=np.inf, task_v=np.inf, task_a=np.inf, joint_v=np.inf, joint_a=np.inf,
@@ -382,3 +388,24 @@ def phase_ratios(t, s, path: GeometricPath, lim: Limits, eta=None, joint_path: G
         cols += [np.max(np.abs(dq * sd[:, None]) / np.asarray(lim.joint_v), -1),
                  np.max(np.abs(ddq * sd[:, None] ** 2 + dq * sdd[:, None]) / np.asarray(lim.joint_a), -1)]
     return np.stack([np.asarray(c, float) for c in cols], -1)
+
+
+def binding(result: MinTimePhase, threshold: float = 0.99) -> dict:
+    """Where each constraint group binds (ratio >= ``threshold``) on one planned phase.
+
+    Returns
+    -------
+    dict: group name -> ``{"fraction": share of the samples, "intervals_s": [[t_start, t_end], ...]}``
+    for the groups that bind somewhere, plus ``"any": share of the samples where some group binds``.
+    """
+    t, ratios = np.asarray(result.t), np.asarray(result.ratios)
+    active = ratios >= threshold
+    out = {}
+    for k, name in enumerate(CONSTRAINTS):
+        if not active[:, k].any():
+            continue
+        edges = np.flatnonzero(np.diff(np.concatenate([[0], active[:, k].astype(int), [0]])))
+        intervals = [[float(t[a]), float(t[b - 1])] for a, b in zip(edges[::2], edges[1::2])]
+        out[name] = {"fraction": float(active[:, k].mean()), "intervals_s": intervals}
+    out["any"] = float(active.any(axis=1).mean())
+    return out

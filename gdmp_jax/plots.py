@@ -164,3 +164,38 @@ def plot_nyquist(curves: dict, filename) -> str:
     fig.savefig(filename, dpi=110)
     plt.close(fig)
     return str(filename)
+
+
+def plot_phase_profiles(phases: dict, filename) -> str:
+    """Fig. 7: phase profiles ``{label: (t, s)}`` (the original timing law and min-time ones)."""
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    for label, (t, s) in phases.items():
+        ax.plot(np.asarray(t), np.asarray(s), label=label)
+    ax.set(xlabel="t [s]", ylabel="s [m]", title="phase profiles")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(filename, dpi=110)
+    plt.close(fig)
+    return str(filename)
+
+
+def plot_constraint_ratios(result, filename, title: str = "normalised profiles") -> str:
+    """Fig. 8: each constraint group's ratio to its limit over time, and their envelope.
+
+    ``result`` is one :class:`~gdmp_jax.min_time.MinTimePhase`; groups that never exceed 1e-6
+    (unset limits) are left out. The envelope at 1 shows a limit active at every instant.
+    """
+    from gdmp_jax.min_time import CONSTRAINTS
+
+    t, ratios = np.asarray(result.t), np.asarray(result.ratios)
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    for k, name in enumerate(CONSTRAINTS):
+        if ratios[:, k].max() > 1e-6:
+            ax.plot(t, ratios[:, k], lw=1.2, label=name)
+    ax.plot(t, ratios.max(axis=1), "k:", lw=1.0, label="max")
+    ax.set(xlabel="t [s]", ylabel="|quantity| / limit", ylim=(0, 1.08), title=title)
+    ax.legend(fontsize=8, ncol=4, loc="lower center")
+    fig.tight_layout()
+    fig.savefig(filename, dpi=110)
+    plt.close(fig)
+    return str(filename)
