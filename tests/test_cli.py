@@ -7,7 +7,7 @@ from gdmp_jax.cli import main
 
 
 def test_help_for_every_subcommand(capsys):
-    for args in ([], ["demo"], ["sample"], ["fit"], ["reproduce"]):
+    for args in ([], ["demo"], ["sample"], ["fit"], ["reproduce"], ["plan"]):
         with pytest.raises(SystemExit) as exc:
             main([*args, "--help"])
         assert exc.value.code == 0
@@ -21,6 +21,7 @@ def test_demo_writes_figures_and_summary(tmp_path, capsys):
         assert open(fig, "rb").read(8) == b"\x89PNG\r\n\x1a\n"
     assert summary["reproduction"]["tracking_error_original_m"] < 1e-4
     assert summary["reproduction"]["obstacle_min_clearance_m"] > 0
+    assert 0 < summary["min_time"]["reduction"] < 1 and summary["min_time"]["binding"]["any"] > 0.97
     assert str(tmp_path) in capsys.readouterr().err
 
 
@@ -89,3 +90,42 @@ def test_tune_writes_json(tmp_path, capsys):
     assert tuned["objective"] <= tuned["objective_at_start"]
     assert 0.2 <= tuned["m"] <= 4 and 1.7 <= tuned["b"] <= 34
     assert main(["tune", "--kh", "300", "500", "--bh", "10", "-o", str(out)]) == 2
+
+
+def test_plan_writes_phase_and_summary(tmp_path, insertion_model, insertion_joint_path, capsys):
+    from gdmp_jax.io import save_model
+
+    model_file = tmp_path / "m.npz"
+    save_model(model_file, insertion_model._replace(joints=insertion_joint_path))
+    out = tmp_path / "phase.csv"
+    args = ["plan", str(model_file), "--sdot-max", "0.5", "--sddot-max", "4", "--panda-joint-limits", "--n-cells", "128",
+            "--figures", str(tmp_path), "-o", str(out)]
+    assert main(args) == 0
+    summary = json.loads(capsys.readouterr().out)
+    with open(out) as fh:
+        assert fh.readline().strip() == "t,s,sdot,sddot,sdddot"
+    table = np.loadtxt(out, delimiter=",", skiprows=1)
+    assert table.shape == (129 * 4 - 3, 5)
+    np.testing.assert_allclose(table[-1, :2], [summary["T_f"], float(insertion_model.path.s_f)], rtol=1e-9)
+    assert np.all(np.diff(table[:, 1]) >= 0) and summary["max_ratio"] <= 1 + 1e-12
+    assert "sdot" in summary["binding"]
+    for fig in summary["figures"]:
+        assert open(fig, "rb").read(8) == b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.mark.parametrize(
+    "extra, match",
+    [
+        (["--sdot-max", "0"], "sdot must be > 0"),
+        ([], "no finite limit"),
+        (["--panda-joint-limits"], "needs a model with joint data"),
+        (["--sdot-max", "1", "--n-cells", "100"], "n_cells must be a multiple"),
+    ],
+)
+def test_plan_bad_input(tmp_path, insertion_model, capsys, extra, match):
+    from gdmp_jax.io import save_model
+
+    save_model(tmp_path / "m.npz", insertion_model)
+    assert main(["plan", str(tmp_path / "m.npz"), *extra, "-o", str(tmp_path / "p.csv")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("gdmp: error:") and match in err and "\n" not in err

@@ -58,3 +58,19 @@ def test_model_round_trip_bit_for_bit(tmp_path, insertion_model):
         a, b = np.asarray(a), np.asarray(b)
         assert a.dtype == b.dtype and a.shape == b.shape
         assert a.tobytes() == b.tobytes()
+
+
+def test_model_with_joint_path_round_trip(tmp_path, insertion_model, insertion_joint_path):
+    import jax
+
+    model = insertion_model._replace(joints=insertion_joint_path)
+    save_model(tmp_path / "m.npz", model)
+    loaded = load_model(tmp_path / "m.npz")
+    assert loaded.joints is not None and load_model_without_joints(tmp_path, insertion_model).joints is None
+    for a, b in zip(jax.tree.leaves(model.joints), jax.tree.leaves(loaded.joints)):
+        assert np.asarray(a).tobytes() == np.asarray(b).tobytes()
+
+
+def load_model_without_joints(tmp_path, model):
+    save_model(tmp_path / "plain.npz", model)
+    return load_model(tmp_path / "plain.npz")
