@@ -61,8 +61,8 @@ def toppra_min_time(s_f, lim: Limits, joint_path: GeometricPath | None = None, n
     -------
     T_f : float.
     """
-    toppra = _require("toppra")
-    import toppra.algorithm  # noqa: F401
+    _require("toppra")
+    import toppra.algorithm
     import toppra.constraint as constraint
 
     path = _box_path(float(s_f), joint_path)

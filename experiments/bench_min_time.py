@@ -1,0 +1,115 @@
+"""Benchmark: the min-time phase (optax L-BFGS) against TOPP-RA and CasADi/IPOPT.
+
+Usage: python experiments/bench_min_time.py [--batch N] [--sequential 16] [--float32]
+
+Problems, on the embedded insertion demonstration with the Panda joint path q*(s):
+- ``joints``: the Panda joint limits (26) alone (TOPP-RA and IPOPT can both solve it);
+- ``phase+joints+jerk``: the limits (24) with a jerk limit and (26) (IPOPT only: TOPP-RA has
+  no jerk limits).
+One at a time: wall time after compilation and T_f of each solver, with TOPP-RA on a 4,000-
+interval grid and IPOPT on 1,000 intervals as the accuracy references. Batch: ``--batch``
+``joints`` problems with the joint limits scaled by random factors in [0.5, 1.5], solved as one
+vmapped call, against TOPP-RA's sequential throughput (``--sequential`` of the same problems
+solved one after another). The peers run only where the ``compare`` extra is installed; on a
+machine without it the JSON has our figures only (compare them with a CPU run's peers).
+Default batch: 1,024 on a GPU, 32 on the CPU.
+"""
+
+import argparse
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from _common import best_time, write_json
+
+from gdmp_jax.demos import make_demo
+from gdmp_jax.io import fit_model, with_joint_path
+from gdmp_jax.min_time import limits, min_time_phase
+from gdmp_jax.robot.panda import QDDOT_MAX, QDOT_MAX
+
+PROBLEMS = {
+    "joints": {"joint_v": QDOT_MAX, "joint_a": QDDOT_MAX},
+    "phase+joints+jerk": {"sdot": 0.5, "sddot": 10.0, "sdddot": 100.0, "joint_v": QDOT_MAX, "joint_a": QDDOT_MAX},
+}
+
+
+def peers():
+    try:
+        from gdmp_jax import peers as module
+
+        import casadi  # noqa: F401
+        import toppra  # noqa: F401
+    except ImportError:
+        return None
+    return module
+
+
+def timed(fn):
+    start = time.perf_counter()
+    value = fn()
+    return value, time.perf_counter() - start
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--batch", type=int, default=None)
+    parser.add_argument("--sequential", type=int, default=16)
+    parser.add_argument("--float32", action="store_true", help="solve in float32 (default float64)")
+    args = parser.parse_args()
+    gpu = jax.default_backend() == "gpu"
+    batch = args.batch or (1024 if gpu else 32)
+    dtype = jnp.float32 if args.float32 else jnp.float64
+
+    demo = make_demo("insertion")
+    model = with_joint_path(fit_model(demo.t, demo.y, 0.006))
+    cast = lambda tree: jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype), tree)  # noqa: E731
+    path, joints = cast(model.path), cast(model.joints)
+    ref = peers()
+    report = {"dtype": str(np.dtype(dtype)), "single": {}, "batch": {}}
+
+    for name, kwargs in PROBLEMS.items():
+        lim = limits(**kwargs)
+        solve = lambda: min_time_phase(path, lim, joint_path=joints).T_f.block_until_ready()  # noqa: E731
+        _, compile_and_run = timed(solve)
+        ours = float(solve())
+        entry = {"ours": {"T_f": ours, "wall_s": best_time(solve, 2), "first_call_s": compile_and_run}}
+        if ref is not None:
+            T, wall = timed(lambda: ref.ipopt_min_time(model.path, lim, joint_path=model.joints, n_grid=358))
+            entry["ipopt_358"] = {"T_f": T, "wall_s": wall}
+            T, wall = timed(lambda: ref.ipopt_min_time(model.path, lim, joint_path=model.joints, n_grid=1000))
+            entry["ipopt_1000"] = {"T_f": T, "wall_s": wall}
+            reference = T
+            if np.isinf(lim.sdddot):
+                for n_grid in (1000, 4000):
+                    T, wall = timed(lambda: ref.toppra_min_time(model.path.s_f, lim, joint_path=model.joints, n_grid=n_grid))
+                    entry[f"toppra_{n_grid}"] = {"T_f": T, "wall_s": wall}
+                reference = T
+            entry["ours_vs_reference"] = ours / reference - 1
+            entry["ours_vs_ipopt_358_wall"] = entry["ours"]["wall_s"] / entry["ipopt_358"]["wall_s"]
+        report["single"][name] = entry
+        print(name, {k: v for k, v in entry.items()})
+
+    rng = np.random.default_rng(0)
+    factors = rng.uniform(0.5, 1.5, (batch, 2))
+    lim = limits(joint_v=factors[:, :1] * QDOT_MAX, joint_a=factors[:, 1:] * QDDOT_MAX)
+    solve = lambda: min_time_phase(path, lim, joint_path=joints).T_f.block_until_ready()  # noqa: E731
+    T_batch, compile_and_run = timed(solve)
+    wall = best_time(solve, 2)
+    report["batch"] = {"problems": batch, "wall_s": wall, "first_call_s": compile_and_run, "problems_per_s": batch / wall}
+    if ref is not None:
+        k = min(args.sequential, batch)
+        start = time.perf_counter()
+        T_ref = [ref.toppra_min_time(model.path.s_f, limits(joint_v=factors[i, 0] * QDOT_MAX, joint_a=factors[i, 1] * QDDOT_MAX),
+                                     joint_path=model.joints, n_grid=1000) for i in range(k)]
+        seq = time.perf_counter() - start
+        report["batch"]["toppra_1000_sequential_problems_per_s"] = k / seq
+        report["batch"]["throughput_ratio"] = (batch / wall) / (k / seq)
+        report["batch"]["max_relative_T_difference"] = float(np.max(np.abs(np.asarray(T_batch)[:k] / np.asarray(T_ref) - 1)))
+    print("batch", report["batch"])
+    tag = "gpu" if gpu else "cpu"
+    write_json(f"bench_min_time_{tag}{'_f32' if args.float32 else ''}.json", report)
+
+
+if __name__ == "__main__":
+    main()
