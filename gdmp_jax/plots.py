@@ -14,6 +14,14 @@ from gdmp_jax.path import evaluate  # noqa: E402
 __all__ = ["plot_spatial_sampling", "plot_spatial_adaptation", "plot_maps", "plot_loop_traces", "plot_nyquist"]
 
 
+def _save(fig, filename, dpi: int = 110) -> str:
+    """Lay out, write and close ``fig``; return the file name."""
+    fig.tight_layout()
+    fig.savefig(filename, dpi=dpi)
+    plt.close(fig)
+    return str(filename)
+
+
 def _valid(samples):
     c = int(samples.count)
     return np.asarray(samples.s)[:c], np.asarray(samples.y)[:c], np.asarray(samples.t)[:c]
@@ -55,10 +63,7 @@ def plot_spatial_sampling(t, y, samples, path, filename, coarse=None) -> str:
     ax.plot(s[1:], chords * 1e3, ".", ms=3)
     ax.set_ylim(0.0, 1.2e3 * float(np.max(chords)))
     ax.set(xlabel="s [m]", ylabel="chord [mm]", title="chord length ||y_k - y_(k-1)|| = delta (eq. 19)")
-    fig.tight_layout()
-    fig.savefig(filename, dpi=110)
-    plt.close(fig)
-    return str(filename)
+    return _save(fig, filename)
 
 
 def plot_spatial_adaptation(adaptation, filename) -> str:
@@ -85,10 +90,7 @@ def plot_spatial_adaptation(adaptation, filename) -> str:
             )
         ax.set(title=title, xlabel="x [m]", ylabel="y [m]", zlabel="z [m]")
         ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(filename, dpi=110)
-    plt.close(fig)
-    return str(filename)
+    return _save(fig, filename)
 
 
 def plot_maps(result: dict, metric: str, filename, overlay: dict | None = None, title: str | None = None, cmap="viridis") -> str:
@@ -128,10 +130,7 @@ def plot_maps(result: dict, metric: str, filename, overlay: dict | None = None, 
     for ax in panels.ravel()[len(combos):]:
         ax.axis("off")
     fig.suptitle(title or metric + ("" if overlay is None else f" (white: {overlay['label']})"))
-    fig.tight_layout()
-    fig.savefig(filename, dpi=100)
-    plt.close(fig)
-    return str(filename)
+    return _save(fig, filename, dpi=100)
 
 
 def plot_loop_traces(traces: dict, filename) -> str:
@@ -143,10 +142,7 @@ def plot_loop_traces(traces: dict, filename) -> str:
     ax_s.set(ylabel="s [m]", title="stop at a point")
     ax_p.set(xlabel="t [s]", ylabel="P_r = F_r sdot [W]")
     ax_s.legend()
-    fig.tight_layout()
-    fig.savefig(filename, dpi=110)
-    plt.close(fig)
-    return str(filename)
+    return _save(fig, filename)
 
 
 def plot_nyquist(curves: dict, filename) -> str:
@@ -160,10 +156,7 @@ def plot_nyquist(curves: dict, filename) -> str:
     ax.plot([-1], [0], "r+", ms=12)
     ax.set(xlim=(-3, 1), ylim=(-3, 1), xlabel="Re L", ylabel="Im L", title="Nyquist of eq. (41)", aspect="equal")
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(filename, dpi=110)
-    plt.close(fig)
-    return str(filename)
+    return _save(fig, filename)
 
 
 def plot_phase_profiles(phases: dict, filename) -> str:
@@ -173,10 +166,7 @@ def plot_phase_profiles(phases: dict, filename) -> str:
         ax.plot(np.asarray(t), np.asarray(s), label=label)
     ax.set(xlabel="t [s]", ylabel="s [m]", title="phase profiles")
     ax.legend()
-    fig.tight_layout()
-    fig.savefig(filename, dpi=110)
-    plt.close(fig)
-    return str(filename)
+    return _save(fig, filename)
 
 
 def plot_constraint_ratios(result, filename, title: str = "normalised profiles") -> str:
@@ -195,7 +185,4 @@ def plot_constraint_ratios(result, filename, title: str = "normalised profiles")
     ax.plot(t, ratios.max(axis=1), "k:", lw=1.0, label="max")
     ax.set(xlabel="t [s]", ylabel="|quantity| / limit", ylim=(0, 1.08), title=title)
     ax.legend(fontsize=8, ncol=4, loc="lower center")
-    fig.tight_layout()
-    fig.savefig(filename, dpi=110)
-    plt.close(fig)
-    return str(filename)
+    return _save(fig, filename)
