@@ -56,6 +56,8 @@ def main() -> None:
     parser.add_argument("--batch", type=int, default=None)
     parser.add_argument("--sequential", type=int, default=16)
     parser.add_argument("--float32", action="store_true", help="solve in float32 (default float64)")
+    parser.add_argument("--lanes", type=int, default=None, help="problems per vmapped call (default: min_time_phase's)")
+    parser.add_argument("--skip-single", action="store_true", help="only the batch")
     args = parser.parse_args()
     gpu = jax.default_backend() == "gpu"
     batch = args.batch or (1024 if gpu else 32)
@@ -68,7 +70,7 @@ def main() -> None:
     ref = peers()
     report = {"dtype": str(np.dtype(dtype)), "single": {}, "batch": {}}
 
-    for name, kwargs in PROBLEMS.items():
+    for name, kwargs in ({} if args.skip_single else PROBLEMS).items():
         lim = limits(**kwargs)
         solve = lambda: min_time_phase(path, lim, joint_path=joints).T_f.block_until_ready()  # noqa: E731
         _, compile_and_run = timed(solve)
@@ -93,10 +95,10 @@ def main() -> None:
     rng = np.random.default_rng(0)
     factors = rng.uniform(0.5, 1.5, (batch, 2))
     lim = limits(joint_v=factors[:, :1] * QDOT_MAX, joint_a=factors[:, 1:] * QDDOT_MAX)
-    solve = lambda: min_time_phase(path, lim, joint_path=joints).T_f.block_until_ready()  # noqa: E731
+    solve = lambda: min_time_phase(path, lim, joint_path=joints, lanes=args.lanes).T_f.block_until_ready()  # noqa: E731
     T_batch, compile_and_run = timed(solve)
     wall = best_time(solve, 2)
-    report["batch"] = {"problems": batch, "wall_s": wall, "first_call_s": compile_and_run, "problems_per_s": batch / wall}
+    report["batch"] = {"problems": batch, "lanes": args.lanes, "wall_s": wall, "first_call_s": compile_and_run, "problems_per_s": batch / wall}
     if ref is not None:
         k = min(args.sequential, batch)
         start = time.perf_counter()
@@ -108,7 +110,7 @@ def main() -> None:
         report["batch"]["max_relative_T_difference"] = float(np.max(np.abs(np.asarray(T_batch)[:k] / np.asarray(T_ref) - 1)))
     print("batch", report["batch"])
     tag = "gpu" if gpu else "cpu"
-    write_json(f"bench_min_time_{tag}{'_f32' if args.float32 else ''}.json", report)
+    write_json(f"bench_min_time_{tag}{'_f32' if args.float32 else ''}_{batch}.json", report)
 
 
 if __name__ == "__main__":

@@ -282,9 +282,30 @@ def _solve(path, eta, joint_path, lim, degree, n_cells, oversample, schedule, ba
     return fn(path, eta, joint_path, lim)
 
 
+def _solve_in_chunks(problem, batch_shape, lanes: int, **static):
+    """``_solve`` over the flattened batch, ``lanes`` problems per vmapped call (the last one padded).
+
+    With ``lanes = 1`` each problem is solved unbatched: a vmap, even of one lane, turns the
+    optimiser's ``cond`` branches into selects that evaluate both sides (about 3x the work).
+    """
+    size = int(np.prod(batch_shape))
+    flat = jax.tree_util.tree_map(lambda x: x.reshape((size,) + x.shape[len(batch_shape):]), problem)
+    chunks = []
+    for start in range(0, size, lanes):
+        if lanes == 1:
+            one = _solve(*jax.tree_util.tree_map(lambda x: x[start], flat), batch_dims=0, **static)
+            chunks.append(jax.tree_util.tree_map(lambda x: x[None], one))
+            continue
+        index = np.minimum(np.arange(start, start + lanes), size - 1)
+        chunk = jax.tree_util.tree_map(lambda x: x[index], flat)
+        chunks.append(jax.tree_util.tree_map(lambda x: x[: size - start], _solve(*chunk, batch_dims=1, **static)))
+    out = jax.tree_util.tree_map(lambda *x: jnp.concatenate(x), *chunks)
+    return jax.tree_util.tree_map(lambda x: x.reshape(batch_shape + x.shape[1:]), out)
+
+
 def min_time_phase(path: GeometricPath, lim: Limits, eta=None, joint_path: GeometricPath | None = None,
                    n_cells: int = 512, oversample: int = 4, degree: int | None = None,
-                   schedule: Schedule = Schedule()) -> MinTimePhase:
+                   schedule: Schedule = Schedule(), lanes: int | None = None) -> MinTimePhase:
     """Minimum-time rest-to-rest phase along ``path`` under the limits (eq. 23-26).
 
     Parameters
@@ -299,6 +320,10 @@ def min_time_phase(path: GeometricPath, lim: Limits, eta=None, joint_path: Geome
     degree : 1 (piecewise-constant ``sddot``) or 2 (continuous ``sddot``, bounded jerk);
         default 2 when a jerk limit is finite, else 1. Pass it explicitly under ``jit``.
     schedule : Schedule of the optimiser.
+    lanes : problems solved side by side in one vmapped call; further chunks of ``lanes``
+        follow one after another. A vmapped L-BFGS line search lasts as long as its slowest
+        lane's, so wide lanes pay off only where the hardware runs them in parallel. Default:
+        the whole batch on a GPU/TPU, 1 on the CPU. Ignored when traced (then one ``vmap``).
 
     Returns
     -------
@@ -341,7 +366,12 @@ def min_time_phase(path: GeometricPath, lim: Limits, eta=None, joint_path: Geome
     eta = _broadcast(eta, batch_shape, 1)
     path = _broadcast_path(path, batch_shape)
     joint_path = None if joint_path is None else _broadcast_path(joint_path, batch_shape)
-    return _solve(path, eta, joint_path, lim, degree, n_cells, oversample, schedule, len(batch_shape))
+    static = {"degree": degree, "n_cells": n_cells, "oversample": oversample, "schedule": schedule}
+    if lanes is None:
+        lanes = 1 if jax.default_backend() == "cpu" else max(1, int(np.prod(batch_shape)))
+    if concrete and batch_shape and lanes < int(np.prod(batch_shape)):
+        return _solve_in_chunks((path, eta, joint_path, lim), tuple(batch_shape), lanes, **static)
+    return _solve(path, eta, joint_path, lim, batch_dims=len(batch_shape), **static)
 
 
 def _broadcast(x, batch_shape, core_ndim: int):
