@@ -116,17 +116,20 @@ def test_jerk_and_task_norms_match_ipopt(insertion_model, insertion_joint_path):
 def test_batched_solve_equals_single_solves(insertion_model):
     path = insertion_model.path
     schedule = Schedule(levels=3, stages_per_level=2, iterations=60)
-    lim = limits(task_v=[0.3, 0.6], task_a=[1.0, 3.0])
-    batch = min_time_phase(path, lim, n_cells=64, schedule=schedule)
-    for i in range(2):
+    lim = limits(task_v=[0.3, 0.6, 0.45], task_a=[1.0, 3.0, 2.0])
+    one_by_one = min_time_phase(path, lim, n_cells=64, schedule=schedule, lanes=1)
+    vmapped = min_time_phase(path, lim, n_cells=64, schedule=schedule, lanes=2)  # two calls, the second padded
+    assert vmapped.ratios.shape == (3, 64 * 4 + 1, 7)
+    for i in range(3):
         one = min_time_phase(path, limits(task_v=lim.task_v[i], task_a=lim.task_a[i]), n_cells=64, schedule=schedule)
-        np.testing.assert_allclose(np.asarray(batch.T_f[i]), np.asarray(one.T_f), rtol=1e-3)  # vmap rounds differently; L-BFGS amplifies it
-        np.testing.assert_allclose(np.asarray(batch.s[i]), np.asarray(one.s), rtol=0, atol=2e-3 * float(path.s_f))
-    assert batch.ratios.shape == (2, 64 * 4 + 1, 7)
+        np.testing.assert_allclose(np.asarray(one_by_one.T_f[i]), np.asarray(one.T_f), rtol=1e-12)
+        # vmap rounds reductions differently, and L-BFGS amplifies that up to the solver's tolerance
+        np.testing.assert_allclose(np.asarray(vmapped.T_f[i]), np.asarray(one.T_f), rtol=1e-3)
+        np.testing.assert_allclose(np.asarray(vmapped.s[i]), np.asarray(one.s), rtol=0, atol=2e-3 * float(path.s_f))
     # under jit with an explicit degree
     jitted = jax.jit(lambda v: min_time_phase(path, limits(task_v=1.0, task_a=1.0)._replace(task_v=v), n_cells=64,
                                               schedule=schedule, degree=1).T_f)
-    np.testing.assert_allclose(float(jitted(jnp.asarray(0.3))), float(batch.T_f[0]), rtol=1e-3)
+    np.testing.assert_allclose(float(jitted(jnp.asarray(0.3))), float(one_by_one.T_f[0]), rtol=1e-3)
 
 
 @pytest.mark.parametrize(
