@@ -21,11 +21,12 @@ duration is closed-form,
 
     T_f(theta) = max over constraints and samples of (|g| / limit)^(1/p),
 
-and the problem (23) becomes the unconstrained minimax ``min_theta log T_f(theta)``. Optax Adam
-minimises a log-sum-exp smoothing of it whose temperature and step size decay geometrically
-(a continuation towards the exact maximum). The finishing step sets ``T_f`` to the exact
-maximum on the output grid, so the returned phase meets every limit there (largest ratio
-exactly 1); it is feasible, not merely penalised.
+and the problem (23) becomes the unconstrained minimax ``min_theta log T_f(theta)``. Optax L-BFGS
+minimises a log-sum-exp smoothing of it whose temperature decays geometrically from stage to
+stage (a continuation towards the exact maximum), on a spline refined coarse-to-fine by exact
+subdivision (:class:`Schedule`). The finishing step sets ``T_f`` to the exact maximum on the
+output grid, so the returned phase meets every limit there (largest ratio exactly 1); it is
+feasible, not merely penalised. Any positive limits are feasible for a rest-to-rest motion.
 
 Constraint groups (columns of :attr:`MinTimePhase.ratios`): phase velocity, acceleration and
 jerk (24); the norms of the task-space velocity and acceleration of the scaled path ``E y*(s)``
@@ -358,10 +359,8 @@ def min_time_phase(path: GeometricPath, lim: Limits, eta=None, joint_path: Geome
                          f"and oversample >= 1; got n_cells={n_cells}, levels={schedule.levels}, oversample={oversample}")
     if joint_path is None:
         lim = lim._replace(joint_v=jnp.ones(1), joint_a=jnp.ones(1))
-    d = path.weights.shape[-1]
-    eta = jnp.ones(d, path.weights.dtype) if eta is None else jnp.asarray(eta, path.weights.dtype)
-
     dtype = path.weights.dtype
+    eta = jnp.ones(path.weights.shape[-1], dtype) if eta is None else jnp.asarray(eta, dtype)
     lim = Limits(*(_broadcast(jnp.asarray(x, dtype), batch_shape, core) for x, core in zip(lim, (0,) * 5 + (1, 1))))
     eta = _broadcast(eta, batch_shape, 1)
     path = _broadcast_path(path, batch_shape)
