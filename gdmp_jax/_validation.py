@@ -41,3 +41,11 @@ def positive(name: str, value, allow_zero: bool = False) -> np.ndarray:
         relation = ">= 0" if allow_zero else "> 0"
         raise ValueError(f"{name} must be {relation}, got {arr[bad].ravel()[0]:g}")
     return arr
+
+
+def loop_parameters(m, b, t0, k_h, b_h) -> None:
+    """The HIL loop's parameters (eq. 27, 41): ``m, b > 0`` and ``t0, K_h, B_h >= 0``."""
+    positive("m", m)
+    positive("b", b)
+    for name, value in (("t0", t0), ("k_h", k_h), ("b_h", b_h)):
+        positive(name, value, allow_zero=True)

@@ -161,9 +161,8 @@ def loop_params(
 
 def validate_params(params: LoopParams, config: LoopConfig) -> None:
     """Host-side checks of a (batch of) loop parameters; ``ValueError`` naming the argument."""
-    _validation.positive("m", params.m)
-    _validation.positive("b", params.b)
-    for name in ("t0", "tau", "k_h", "b_h", "speed", "tremor"):
+    _validation.loop_parameters(params.m, params.b, params.t0, params.k_h, params.b_h)
+    for name in ("tau", "speed", "tremor"):
         _validation.positive(name, getattr(params, name), allow_zero=True)
     _validation.as_finite("target", params.target)
     _validation.positive("dt", config.dt)

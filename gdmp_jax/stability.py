@@ -44,11 +44,7 @@ class Margins(NamedTuple):
 
 def _check(m, b, t0, k_h, b_h):
     if _validation.is_concrete(m, b, t0, k_h, b_h):
-        _validation.positive("m", m)
-        _validation.positive("b", b)
-        _validation.positive("t0", t0, allow_zero=True)
-        _validation.positive("k_h", k_h, allow_zero=True)
-        _validation.positive("b_h", b_h, allow_zero=True)
+        _validation.loop_parameters(m, b, t0, k_h, b_h)
 
 
 def loop_gain(omega, m, b, t0, k_h, b_h):
