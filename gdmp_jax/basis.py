@@ -13,12 +13,13 @@ outside ``[0, s_f]``.
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 
-__all__ = ["RBFBasis", "authors_basis", "basis_functions"]
+__all__ = ["RBFBasis", "authors_basis", "basis_functions", "gaussian_derivatives", "quotient_derivatives"]
 
 
 class RBFBasis(NamedTuple):
@@ -47,6 +48,47 @@ def authors_basis(s_f, n_basis: int = 22) -> RBFBasis:
     return RBFBasis(centres=centres, widths=widths)
 
 
+def gaussian_derivatives(basis: RBFBasis, s, order: int = 0) -> tuple[jax.Array, ...]:
+    """The unnormalised Gaussians ``psi`` and their derivatives in ``s``, all scaled alike.
+
+    Every ``psi_i`` is divided by the same factor ``exp(max_j exponent_j)`` at each ``s``, which
+    cancels in any quotient by ``sum_j psi_j`` (:func:`quotient_derivatives`).
+
+    Returns
+    -------
+    tuple of ``order + 1`` arrays of shape ``(..., n_basis)``: ``psi`` and its first ``order``
+    derivatives.
+    """
+    if not 0 <= order <= 3:
+        raise ValueError(f"order must be 0, 1, 2 or 3, got {order}")
+    s = jnp.asarray(s)[..., None]
+    c, h = basis.centres, basis.widths
+    exponent = -((s - c) ** 2) / (2.0 * h)
+    psi = jnp.exp(exponent - jnp.max(exponent, axis=-1, keepdims=True))
+    u = -(s - c) / h
+    inv_h = 1.0 / h
+    return tuple([psi, u * psi, (u * u - inv_h) * psi, (u**3 - 3.0 * u * inv_h) * psi][: order + 1])
+
+
+def quotient_derivatives(numerators, denominators) -> tuple[jax.Array, ...]:
+    """Derivatives of ``f = a / b`` from those of ``a`` and ``b`` (Leibniz' rule on ``f b = a``).
+
+    ``f^(k) = (a^(k) - sum_{j<k} binom(k, j) f^(j) b^(k-j)) / b``.
+
+    Parameters
+    ----------
+    numerators : sequence of arrays, ``a`` and its derivatives.
+    denominators : sequence of the same length, ``b`` and its derivatives, broadcastable
+        against the numerators.
+    """
+    b = denominators
+    out = []
+    for k, a_k in enumerate(numerators):
+        rest = sum(math.comb(k, j) * out[j] * b[k - j] for j in range(k))
+        out.append((a_k - rest) / b[0])
+    return tuple(out)
+
+
 def basis_functions(basis: RBFBasis, s, order: int = 0) -> tuple[jax.Array, ...]:
     """Normalised basis and its derivatives in ``s``.
 
@@ -60,24 +102,5 @@ def basis_functions(basis: RBFBasis, s, order: int = 0) -> tuple[jax.Array, ...]
     -------
     tuple of ``order + 1`` arrays of shape ``(..., n_basis)``: ``phi, phi', phi'', phi'''``.
     """
-    if not 0 <= order <= 3:
-        raise ValueError(f"order must be 0, 1, 2 or 3, got {order}")
-    s = jnp.asarray(s)[..., None]
-    c, h = basis.centres, basis.widths
-    exponent = -((s - c) ** 2) / (2.0 * h)
-    psi = jnp.exp(exponent - jnp.max(exponent, axis=-1, keepdims=True))
-    u = -(s - c) / h
-    inv_h = 1.0 / h
-    psis = [psi, u * psi, (u * u - inv_h) * psi, (u**3 - 3.0 * u * inv_h) * psi][: order + 1]
-    sums = [jnp.sum(p, axis=-1, keepdims=True) for p in psis]
-    total = sums[0]
-    phis = [psi / total]
-    if order >= 1:
-        phis.append((psis[1] - phis[0] * sums[1]) / total)
-    if order >= 2:
-        phis.append((psis[2] - 2.0 * phis[1] * sums[1] - phis[0] * sums[2]) / total)
-    if order >= 3:
-        phis.append(
-            (psis[3] - 3.0 * phis[2] * sums[1] - 3.0 * phis[1] * sums[2] - phis[0] * sums[3]) / total
-        )
-    return tuple(phis)
+    psis = gaussian_derivatives(basis, s, order)
+    return quotient_derivatives(psis, [jnp.sum(p, axis=-1, keepdims=True) for p in psis])

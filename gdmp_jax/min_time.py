@@ -79,15 +79,20 @@ class Schedule(NamedTuple):
     same curve on half the knot spacing) after each level. The smoothing temperature decays
     geometrically from ``temperature_start`` to ``temperature_end`` over all
     ``levels * stages_per_level`` stages; each stage runs ``iterations`` L-BFGS steps (memory
-    ``memory``) warm-started from the previous one (continuation).
+    ``memory``; one count for all levels or one per level, coarsest first: the coarse levels
+    converge in a few dozen steps, the fine ones keep improving) warm-started from the previous
+    one (continuation). The optimiser sees the path
+    derivatives through a cubic Hermite table on ``knots`` uniform intervals of ``s`` (relative
+    error about 1e-10); the finishing step evaluates the path exactly.
     """
 
     levels: int = 5
     stages_per_level: int = 4
-    iterations: int = 150
+    iterations: int | tuple[int, ...] = (40, 40, 60, 100, 100)
     temperature_start: float = 3e-2
     temperature_end: float = 1e-4
     memory: int = 20
+    knots: int = 1024
 
 
 class MinTimePhase(NamedTuple):
@@ -185,47 +190,95 @@ def _shape(theta, s_f, degree: int, oversample: int):
     return s, alpha1, alpha2, alpha3
 
 
-def _squared_ratios(theta, path, eta, joint_path, lim: Limits, degree: int, oversample: int):
+def _path_derivatives(path, eta, joint_path, s, order: int, task: bool = True):
+    """``[eta y*^(k)(s), q*^(k)(s)]`` for k = 1 .. ``order``: a list of (M, d + n) arrays.
+
+    The task columns are left out when ``task`` is false, the joint columns when ``joint_path``
+    is None.
+    """
+    parts = []
+    if task:
+        parts.append([eta * x for x in evaluate(path, s, order=order)[1:]])
+    if joint_path is not None:
+        parts.append(list(evaluate(joint_path, s, order=order)[1:]))
+    if not parts:
+        return [jnp.zeros(s.shape + (0,), s.dtype)] * order
+    return [jnp.concatenate(columns, -1) for columns in zip(*parts)]
+
+
+def _hermite_table(path, eta, joint_path, n_knots: int, task: bool = True):
+    """Values ``[p', p'']`` and slopes ``[p'', p''']`` of the path derivatives at ``n_knots + 1`` knots.
+
+    The table of a cubic Hermite interpolant (:func:`_interpolate`) on the uniform knots
+    ``s_j = j s_f / n_knots``: (n_knots + 1, 2 (d + n)) each.
+    """
+    d1, d2, d3 = _path_derivatives(path, eta, joint_path, jnp.linspace(0.0, path.s_f, n_knots + 1), 3, task)
+    return jnp.concatenate([d1, d2], -1), jnp.concatenate([d2, d3], -1)
+
+
+def _interpolate(table, s, s_f):
+    """First and second path derivatives at ``s`` (M,) from a :func:`_hermite_table`: 2 x (M, d + n).
+
+    Cubic Hermite on each knot interval: C1 in ``s``, so the optimiser sees a smooth objective.
+    Its error is below ``(h / sigma)^4 / 384`` of the value, ``h`` the knot spacing and ``sigma``
+    the RBF width, about 1e-10 with 1,024 knots on the authors' 22 basis functions.
+    """
+    values, slopes = table
+    n_knots = values.shape[0] - 1
+    h = s_f / n_knots
+    x = s / h
+    j = jnp.clip(jnp.floor(x), 0, n_knots - 1).astype(jnp.int32)
+    u = (x - j)[:, None]
+    interpolated = ((1 + 2 * u) * (1 - u) ** 2 * values[j] + u * (1 - u) ** 2 * h * slopes[j]
+                    + u**2 * (3 - 2 * u) * values[j + 1] + u**2 * (u - 1) * h * slopes[j + 1])
+    return jnp.split(interpolated, 2, axis=-1)
+
+
+_ORDERS = {"sdot": 1, "sddot": 2, "sdddot": 3, "task_v": 1, "task_a": 2, "joint_v": 1, "joint_a": 2}
+
+
+def _squared_ratios(theta, geometry, s_f, n_task: int, lim: Limits, active, degree: int, oversample: int):
     """Squared ratio of every constrained quantity to its limit at each sample, for ``T_f = 1``.
 
-    Returns (M, 5 + 2 n) columns: phase velocity, acceleration, jerk, task velocity and
-    acceleration norms, then the ``n`` joint velocities and the ``n`` joint accelerations (each
-    coordinate its own column, so that the smooth maximum sees no inner ``max``).
+    ``geometry(s)`` returns the first and second path derivatives ``[eta y*, q*]`` (M, d + n)
+    at the samples (exact, :func:`_path_derivatives`, or interpolated, :func:`_interpolate`);
+    the first ``n_task`` columns are the task path. ``active`` names the groups to compute.
+
+    Returns
+    -------
+    dict group -> (M, k): one column for the phase limits and the task norms, one per joint for
+    the joint groups (so that the smooth maximum sees no inner ``max``).
     """
-    s, a1, a2, a3 = _shape(theta, path.s_f, degree, oversample)
-    _, dy, ddy = evaluate(path, s, order=2)
-    dy, ddy = eta * dy, eta * ddy
+    s, a1, a2, a3 = _shape(theta, s_f, degree, oversample)
+    first, second = geometry(s)
+    velocity = first * a1[:, None]
+    acceleration = second * a1[:, None] ** 2 + first * a2[:, None]
     sq = lambda x: jnp.sum(x**2, axis=-1, keepdims=True)  # noqa: E731  (squared norms: smooth where x vanishes)
-    columns = [((a1 / lim.sdot) ** 2)[:, None], ((a2 / lim.sddot) ** 2)[:, None], ((a3 / lim.sdddot) ** 2)[:, None],
-               sq(dy * a1[:, None]) / lim.task_v**2, sq(ddy * a1[:, None] ** 2 + dy * a2[:, None]) / lim.task_a**2]
-    if joint_path is not None:
-        _, dq, ddq = evaluate(joint_path, s, order=2)
-        columns += [(dq * a1[:, None] / lim.joint_v) ** 2, ((ddq * a1[:, None] ** 2 + dq * a2[:, None]) / lim.joint_a) ** 2]
-    return jnp.concatenate(columns, -1)
+    columns = {"sdot": lambda: ((a1 / lim.sdot) ** 2)[:, None], "sddot": lambda: ((a2 / lim.sddot) ** 2)[:, None],
+               "sdddot": lambda: ((a3 / lim.sdddot) ** 2)[:, None],
+               "task_v": lambda: sq(velocity[:, :n_task]) / lim.task_v**2,
+               "task_a": lambda: sq(acceleration[:, :n_task]) / lim.task_a**2,
+               "joint_v": lambda: (velocity[:, n_task:] / lim.joint_v) ** 2,
+               "joint_a": lambda: (acceleration[:, n_task:] / lim.joint_a) ** 2}
+    return {name: columns[name]() for name in active}
 
 
-def _column_orders(n_columns: int, dtype):
-    n_joints = (n_columns - 5) // 2
-    return jnp.asarray((1, 2, 3, 1, 2) + (1,) * n_joints + (2,) * n_joints, dtype)
+def _log_required(squared: dict):
+    """``log`` of the duration each constrained quantity needs at each sample: (M, columns).
 
-
-def _log_required(theta, *args):
-    """``log`` of the duration each constrained quantity needs at each sample: (M, 5 + 2 n).
-
-    A squared ratio below 1e-30 never binds (it would ask for ``T_f < 1e-5`` s); the floor keeps
-    the logarithm and its gradient finite where a quantity vanishes (path ends, unset limits).
+    ``squared`` are the :func:`_squared_ratios`; ``T = ratio^(1/p)``. A squared ratio below
+    1e-30 never binds (it would ask for ``T_f < 1e-5`` s); the floor keeps the logarithm and its
+    gradient finite where a quantity vanishes (path ends).
     """
-    squared = _squared_ratios(theta, *args)
-    return jnp.log(squared + 1e-30) / (2 * _column_orders(squared.shape[-1], theta.dtype))
+    return jnp.concatenate([jnp.log(x + 1e-30) / (2 * _ORDERS[name]) for name, x in squared.items()], -1)
 
 
-def _group_ratios(ratios):
-    """(M, 5 + 2 n) per-quantity ratios to (M, 7) per-group maxima (order of ``CONSTRAINTS``)."""
-    n_joints = (ratios.shape[-1] - 5) // 2
-    if n_joints == 0:
-        return jnp.concatenate([ratios, jnp.zeros(ratios.shape[:-1] + (2,), ratios.dtype)], -1)
-    joints = [jnp.max(ratios[..., 5:5 + n_joints], -1, keepdims=True), jnp.max(ratios[..., 5 + n_joints:], -1, keepdims=True)]
-    return jnp.concatenate([ratios[..., :5], *joints], -1)
+def _group_ratios(squared: dict, T_f):
+    """(M, 7) each group's largest ratio to its limit at duration ``T_f`` (0 for inactive groups)."""
+    some = next(iter(squared.values()))
+    zero = jnp.zeros(some.shape[0], some.dtype)
+    return jnp.stack([jnp.max(jnp.sqrt(squared[name]), -1) / T_f ** _ORDERS[name] if name in squared else zero
+                      for name in CONSTRAINTS], -1)
 
 
 def _subdivide(theta, degree: int):
@@ -238,9 +291,9 @@ def _subdivide(theta, degree: int):
     return jnp.log(finer)
 
 
-def _minimise(theta, required, eps, schedule: Schedule):
+def _minimise(theta, required, eps, iterations: int, memory: int):
     """``iterations`` L-BFGS steps on ``eps * logsumexp(required / eps)`` (a smooth max)."""
-    optimiser = optax.lbfgs(memory_size=schedule.memory)
+    optimiser = optax.lbfgs(memory_size=memory)
     objective = lambda x: eps * jax.nn.logsumexp(required(x) / eps)  # noqa: E731
     value_and_grad = optax.value_and_grad_from_state(objective)
 
@@ -250,34 +303,41 @@ def _minimise(theta, required, eps, schedule: Schedule):
         updates, state = optimiser.update(grad, state, x, value=value, grad=grad, value_fn=objective)
         return (optax.apply_updates(x, updates), state), None
 
-    (theta, _), _ = jax.lax.scan(step, (theta, optimiser.init(theta)), None, length=schedule.iterations)
+    (theta, _), _ = jax.lax.scan(step, (theta, optimiser.init(theta)), None, length=iterations)
     return theta
 
 
-def _solve_single(path, eta, joint_path, lim, degree, n_cells, oversample, schedule: Schedule):
+def _solve_single(path, eta, joint_path, lim, active, degree, n_cells, oversample, schedule: Schedule):
     dtype = path.weights.dtype
     temperatures = np.geomspace(schedule.temperature_start, schedule.temperature_end,
                                 schedule.levels * schedule.stages_per_level).reshape(schedule.levels, -1)
     theta = jnp.zeros(n_cells // 2 ** (schedule.levels - 1) - degree, dtype)
-    problem = (path, eta, joint_path, lim, degree, oversample)
-    required = lambda x: _log_required(x, *problem)  # noqa: E731
+    task = "task_v" in active or "task_a" in active
+    joint_path = joint_path if "joint_v" in active or "joint_a" in active else None
+    table = _hermite_table(path, eta, joint_path, schedule.knots, task)
+    problem = (path.s_f, path.weights.shape[-1] if task else 0, lim, active, degree, oversample)
+    interpolated = lambda s: _interpolate(table, s, path.s_f)  # noqa: E731
+    required = lambda x: _log_required(_squared_ratios(x, interpolated, *problem))  # noqa: E731
     for level, level_temperatures in enumerate(temperatures):
         if level:
             theta = _subdivide(theta, degree)
-        theta, _ = jax.lax.scan(lambda x, eps: (_minimise(x, required, eps, schedule), None), theta,
+        iterations = schedule.iterations if isinstance(schedule.iterations, int) else schedule.iterations[level]
+        theta, _ = jax.lax.scan(lambda x, eps: (_minimise(x, required, eps, iterations, schedule.memory), None), theta,
                                 jnp.asarray(level_temperatures, dtype))
-    T_f = jnp.exp(jnp.max(required(theta)))
+    exact = lambda s: _path_derivatives(path, eta, joint_path, s, 2, task)  # noqa: E731
+    squared = _squared_ratios(theta, exact, *problem)
+    T_f = jnp.exp(jnp.max(_log_required(squared)))
     s, a1, a2, a3 = _shape(theta, path.s_f, degree, oversample)
-    squared = _squared_ratios(theta, *problem)
-    ratios = _group_ratios(jnp.sqrt(squared) / T_f ** _column_orders(squared.shape[-1], dtype))
+    ratios = _group_ratios(squared, T_f)
     t = T_f * jnp.linspace(0.0, 1.0, s.shape[0], dtype=dtype)
     return MinTimePhase(t=t, s=s, sdot=a1 / T_f, sddot=a2 / T_f**2, sdddot=a3 / T_f**3, T_f=T_f, ratios=ratios,
                         max_ratio=jnp.max(ratios))
 
 
-@functools.partial(jax.jit, static_argnames=("degree", "n_cells", "oversample", "schedule", "batch_dims"))
-def _solve(path, eta, joint_path, lim, degree, n_cells, oversample, schedule, batch_dims):
-    fn = functools.partial(_solve_single, degree=degree, n_cells=n_cells, oversample=oversample, schedule=schedule)
+@functools.partial(jax.jit, static_argnames=("active", "degree", "n_cells", "oversample", "schedule", "batch_dims"))
+def _solve(path, eta, joint_path, lim, active, degree, n_cells, oversample, schedule, batch_dims):
+    fn = functools.partial(_solve_single, active=active, degree=degree, n_cells=n_cells, oversample=oversample,
+                           schedule=schedule)
     for _ in range(batch_dims):
         fn = jax.vmap(fn)
     return fn(path, eta, joint_path, lim)
@@ -357,6 +417,10 @@ def min_time_phase(path: GeometricPath, lim: Limits, eta=None, joint_path: Geome
     if coarsest < 8 or coarsest != int(coarsest) or oversample < 1:
         raise ValueError(f"n_cells must be a multiple of 2**(levels - 1) with at least 8 cells on the coarsest level, "
                          f"and oversample >= 1; got n_cells={n_cells}, levels={schedule.levels}, oversample={oversample}")
+    iterations = (schedule.iterations,) * schedule.levels if isinstance(schedule.iterations, int) else schedule.iterations
+    if len(iterations) != schedule.levels or min(iterations) < 1:
+        raise ValueError(f"schedule.iterations must be a positive int or one per level ({schedule.levels}), "
+                         f"got {schedule.iterations}")
     if joint_path is None:
         lim = lim._replace(joint_v=jnp.ones(1), joint_a=jnp.ones(1))
     dtype = path.weights.dtype
@@ -365,12 +429,25 @@ def min_time_phase(path: GeometricPath, lim: Limits, eta=None, joint_path: Geome
     eta = _broadcast(eta, batch_shape, 1)
     path = _broadcast_path(path, batch_shape)
     joint_path = None if joint_path is None else _broadcast_path(joint_path, batch_shape)
-    static = {"degree": degree, "n_cells": n_cells, "oversample": oversample, "schedule": schedule}
+    static = {"active": _active_groups(lim, joint_path is not None, concrete), "degree": degree, "n_cells": n_cells,
+              "oversample": oversample, "schedule": schedule}
     if lanes is None:
         lanes = 1 if jax.default_backend() == "cpu" else max(1, int(np.prod(batch_shape)))
     if concrete and batch_shape and lanes < int(np.prod(batch_shape)):
         return _solve_in_chunks((path, eta, joint_path, lim), tuple(batch_shape), lanes, **static)
     return _solve(path, eta, joint_path, lim, batch_dims=len(batch_shape), **static)
+
+
+def _active_groups(lim: Limits, has_joint_path: bool, concrete: bool) -> tuple[str, ...]:
+    """The constraint groups to evaluate: those with a finite limit somewhere in the batch.
+
+    When traced every group is kept (an ``inf`` limit then gives a ratio of 0); the joint groups
+    need a joint path.
+    """
+    groups = CONSTRAINTS if has_joint_path else CONSTRAINTS[:5]
+    if not concrete:
+        return groups
+    return tuple(name for name in groups if np.any(np.isfinite(np.asarray(getattr(lim, name)))))
 
 
 def _broadcast(x, batch_shape, core_ndim: int):

@@ -17,7 +17,7 @@ import numpy as np
 
 from gdmp_jax import _validation
 from gdmp_jax._batch import over_leading
-from gdmp_jax.basis import RBFBasis, authors_basis, basis_functions
+from gdmp_jax.basis import RBFBasis, authors_basis, basis_functions, gaussian_derivatives, quotient_derivatives
 from gdmp_jax.sampling import SpatialSamples, valid_mask
 
 __all__ = ["GeometricPath", "FitQuality", "fit_path", "evaluate", "fit_quality"]
@@ -99,8 +99,16 @@ def fit_path(samples: SpatialSamples, n_basis: int = 22) -> GeometricPath:
     return fit(samples.s, samples.y, mask, samples.count)
 
 
-def _combine(path: GeometricPath, phis):
-    return tuple(jnp.einsum("...n,nd->...d", phi, path.weights) for phi in phis)
+def _closed_form(path: GeometricPath, s, order: int):
+    """``y* = (psi @ w) / (psi @ 1)`` and its derivatives by the quotient rule on ``d + 1`` sums.
+
+    The same values as :func:`~gdmp_jax.basis.basis_functions` combined with the weights, but
+    the quotient rule runs on the (..., d) sums instead of the (..., n_basis) basis.
+    """
+    psis = gaussian_derivatives(path.basis, s, order)
+    weights = jnp.concatenate([path.weights, jnp.ones_like(path.weights[:, :1])], axis=-1)
+    sums = [p @ weights for p in psis]
+    return quotient_derivatives([x[..., :-1] for x in sums], [x[..., -1:] for x in sums])
 
 
 def evaluate(path: GeometricPath, s, order: int = 2, method: str = "closed_form") -> tuple[jax.Array, ...]:
@@ -119,7 +127,7 @@ def evaluate(path: GeometricPath, s, order: int = 2, method: str = "closed_form"
     tuple ``(y*, y*', y*'', y*''')[: order + 1]``, each of shape ``(..., d)``.
     """
     if method == "closed_form":
-        return _combine(path, basis_functions(path.basis, s, order))
+        return _closed_form(path, s, order)
     if method == "autodiff":
         if not 0 <= order <= 3:
             raise ValueError(f"order must be 0, 1, 2 or 3, got {order}")
