@@ -168,26 +168,35 @@ def _control_points(theta, degree: int):
     return jnp.concatenate([zeros, jnp.exp(theta), zeros])
 
 
-def _shape(theta, s_f, degree: int, oversample: int):
-    """Phase ``s`` and ``alpha_k = d^k s / d tau^k`` (k = 1, 2, 3) at the M output samples."""
+def _cell_samples(theta, s_f, degree: int, oversample: int):
+    """Phase ``s`` and ``alpha_k = d^k s / d tau^k`` (k = 1, 2, 3) at ``u = i / oversample``,
+    ``i = 0 .. oversample``, of every cell: 4 x (n_cells, oversample + 1).
+
+    Each cell has its own samples at both of its knots, so where a derivative jumps at a knot
+    (``alpha_2`` for degree 1, ``alpha_3`` for degree 2) both one-sided values are present.
+    """
     c = _control_points(theta, degree)
     n_cells = c.shape[0] - degree
     tables = jnp.asarray(_bspline_tables(degree, oversample), theta.dtype)
     windows = jnp.stack([c[j: j + n_cells] for j in range(degree + 1)], -1)  # (n_cells, degree + 1)
-    value, d1, d2, integral = (jnp.einsum("kj,uj->ku", windows, tab[:-1]) for tab in tables)
+    value, d1, d2, integral = (windows @ tab.T for tab in tables)
     h = 1.0 / n_cells
-    cell_integral = h * windows @ tables[3, -1]
+    cell_integral = h * integral[:, -1]
     before = jnp.concatenate([jnp.zeros(1, c.dtype), jnp.cumsum(cell_integral)[:-1]])
-    running = before[:, None] + h * integral
-    total = jnp.sum(cell_integral)
-    last = lambda tab: windows[-1] @ tab[-1]  # noqa: E731  (the final sample, u = 1 of the last cell)
-    flat = lambda a, end: jnp.concatenate([a.reshape(-1), end[None]])  # noqa: E731
-    scale = s_f / total
-    s = scale * flat(running, total)
-    alpha1 = scale * flat(value, last(tables[0]))
-    alpha2 = scale * n_cells * flat(d1, last(tables[1]))
-    alpha3 = scale * n_cells**2 * flat(d2, last(tables[2]))
-    return s, alpha1, alpha2, alpha3
+    scale = s_f / jnp.sum(cell_integral)
+    return scale * (before[:, None] + h * integral), scale * value, scale * n_cells * d1, scale * n_cells**2 * d2
+
+
+def _output_grid(cells, combine=None):
+    """(n_cells, oversample + 1, ...) cell samples to the M = n_cells oversample + 1 output samples.
+
+    At an interior knot the output takes the right-hand cell's value, or ``combine`` of both
+    one-sided values when given (e.g. ``jnp.maximum`` for constraint ratios).
+    """
+    inner = cells[:, :-1]
+    if combine is not None:
+        inner = inner.at[1:, 0].set(combine(inner[1:, 0], cells[:-1, -1]))
+    return jnp.concatenate([inner.reshape((-1,) + cells.shape[2:]), cells[-1:, -1]])
 
 
 def _path_derivatives(path, eta, joint_path, s, order: int, task: bool = True):
@@ -238,7 +247,7 @@ _ORDERS = {"sdot": 1, "sddot": 2, "sdddot": 3, "task_v": 1, "task_a": 2, "joint_
 
 
 def _squared_ratios(theta, geometry, s_f, n_task: int, lim: Limits, active, degree: int, oversample: int):
-    """Squared ratio of every constrained quantity to its limit at each sample, for ``T_f = 1``.
+    """Squared ratio of every constrained quantity to its limit at each cell sample, for ``T_f = 1``.
 
     ``geometry(s)`` returns the first and second path derivatives ``[eta y*, q*]`` (M, d + n)
     at the samples (exact, :func:`_path_derivatives`, or interpolated, :func:`_interpolate`);
@@ -246,10 +255,10 @@ def _squared_ratios(theta, geometry, s_f, n_task: int, lim: Limits, active, degr
 
     Returns
     -------
-    dict group -> (M, k): one column for the phase limits and the task norms, one per joint for
+    dict group -> (n_cells (oversample + 1), k) at the :func:`_cell_samples`: one column for the phase limits and the task norms, one per joint for
     the joint groups (so that the smooth maximum sees no inner ``max``).
     """
-    s, a1, a2, a3 = _shape(theta, s_f, degree, oversample)
+    s, a1, a2, a3 = (x.reshape(-1) for x in _cell_samples(theta, s_f, degree, oversample))
     first, second = geometry(s)
     velocity = first * a1[:, None]
     acceleration = second * a1[:, None] ** 2 + first * a2[:, None]
@@ -273,12 +282,16 @@ def _log_required(squared: dict):
     return jnp.concatenate([jnp.log(x + 1e-30) / (2 * _ORDERS[name]) for name, x in squared.items()], -1)
 
 
-def _group_ratios(squared: dict, T_f):
-    """(M, 7) each group's largest ratio to its limit at duration ``T_f`` (0 for inactive groups)."""
+def _group_ratios(squared: dict, T_f, n_cells: int):
+    """(M, 7) each group's largest ratio to its limit at duration ``T_f`` on the output grid.
+
+    At a knot the larger of the two one-sided values counts; inactive groups read 0.
+    """
     some = next(iter(squared.values()))
     zero = jnp.zeros(some.shape[0], some.dtype)
-    return jnp.stack([jnp.max(jnp.sqrt(squared[name]), -1) / T_f ** _ORDERS[name] if name in squared else zero
-                      for name in CONSTRAINTS], -1)
+    cells = jnp.stack([jnp.max(jnp.sqrt(squared[name]), -1) / T_f ** _ORDERS[name] if name in squared else zero
+                       for name in CONSTRAINTS], -1)
+    return _output_grid(cells.reshape(n_cells, -1, len(CONSTRAINTS)), jnp.maximum)
 
 
 def _subdivide(theta, degree: int):
@@ -327,8 +340,8 @@ def _solve_single(path, eta, joint_path, lim, active, degree, n_cells, oversampl
     exact = lambda s: _path_derivatives(path, eta, joint_path, s, 2, task)  # noqa: E731
     squared = _squared_ratios(theta, exact, *problem)
     T_f = jnp.exp(jnp.max(_log_required(squared)))
-    s, a1, a2, a3 = _shape(theta, path.s_f, degree, oversample)
-    ratios = _group_ratios(squared, T_f)
+    s, a1, a2, a3 = (_output_grid(x) for x in _cell_samples(theta, path.s_f, degree, oversample))
+    ratios = _group_ratios(squared, T_f, n_cells)
     t = T_f * jnp.linspace(0.0, 1.0, s.shape[0], dtype=dtype)
     return MinTimePhase(t=t, s=s, sdot=a1 / T_f, sddot=a2 / T_f**2, sdddot=a3 / T_f**3, T_f=T_f, ratios=ratios,
                         max_ratio=jnp.max(ratios))
@@ -365,7 +378,7 @@ def _solve_in_chunks(problem, batch_shape, lanes: int, **static):
 
 
 def min_time_phase(path: GeometricPath, lim: Limits, eta=None, joint_path: GeometricPath | None = None,
-                   n_cells: int = 512, oversample: int = 4, degree: int | None = None,
+                   n_cells: int = 512, oversample: int = 2, degree: int | None = None,
                    schedule: Schedule = Schedule(), lanes: int | None = None) -> MinTimePhase:
     """Minimum-time rest-to-rest phase along ``path`` under the limits (eq. 23-26).
 
@@ -376,8 +389,13 @@ def min_time_phase(path: GeometricPath, lim: Limits, eta=None, joint_path: Geome
         every other argument is broadcast to them.
     eta : (..., d) scaling ``E`` of eq. (9), (25); default ones.
     joint_path : GeometricPath ``q*(s)`` over the same ``s`` (needed for finite joint limits).
-    n_cells : B-spline cells in normalised time. oversample : output samples per cell (the
-        limits are enforced on this grid; between samples the error is second order).
+    n_cells : B-spline cells in normalised time. With degree 1 the error in ``T_f`` is first
+        order in the cell size (``sddot`` is constant on a cell while the acceleration bound it
+        tracks varies): about 0.4 % above TOPP-RA at 512 cells on the Panda joint path.
+    oversample : output samples per cell. The limits are enforced at these samples and at both
+        one-sided limits at every knot, where ``sddot`` (degree 1) or ``sdddot`` (degree 2)
+        jumps; within a cell every constrained quantity is smooth, so between samples the
+        excess is second order in the sample spacing.
     degree : 1 (piecewise-constant ``sddot``) or 2 (continuous ``sddot``, bounded jerk);
         default 2 when a jerk limit is finite, else 1. Pass it explicitly under ``jit``.
     schedule : Schedule of the optimiser.

@@ -26,6 +26,32 @@ def straight_path(length: float):
     return fit_path(spatial_sampling(t, y, length / 300, append_last=True))
 
 
+def refined(out, degree: int, factor: int = 16):
+    """The planned s(t) on a grid ``factor`` times finer, rebuilt from the returned samples alone.
+
+    Within a spline cell the highest continuous derivative is linear in t (sdot for degree 1,
+    sddot for degree 2), and the output grid holds every cell's ends, so linear interpolation
+    of it between samples and exact integration give the continuous profile between samples.
+    """
+    t = np.asarray(out.t)
+    fine = np.linspace(t[0], t[-1], (len(t) - 1) * factor + 1)
+    dt = fine[1] - fine[0]
+    if degree == 2:
+        a = np.interp(fine, t, np.asarray(out.sddot))
+        v = np.concatenate([[0.0], np.cumsum((a[1:] + a[:-1]) / 2 * dt)])
+        step = v[:-1] * dt + (2 * a[:-1] + a[1:]) * dt**2 / 6
+    else:
+        v = np.interp(fine, t, np.asarray(out.sdot))
+        step = (v[1:] + v[:-1]) / 2 * dt
+    return fine, np.concatenate([[0.0], np.cumsum(step)])
+
+
+def assert_feasible_between_samples(out, path, lim, joint_path=None):
+    fine_t, fine_s = refined(out, degree=2 if np.isfinite(np.asarray(lim.sdddot)) else 1)
+    np.testing.assert_allclose(fine_s[-1], float(path.s_f), rtol=1e-9)
+    assert phase_ratios(fine_t, fine_s, path, lim, joint_path=joint_path).max() <= FEASIBLE
+
+
 def stack(trees):
     return jax.tree_util.tree_map(lambda *x: jnp.stack(x), *trees)
 
@@ -94,6 +120,7 @@ def test_panda_joint_path_matches_toppra(insertion_model, insertion_joint_path):
     ratios = phase_ratios(ours.t, ours.s, path, lim, joint_path=joints)
     assert ratios.max() <= FEASIBLE
     assert np.all(ratios[:, :5] == 0)  # only joint limits were set
+    assert_feasible_between_samples(ours, path, lim, joints)
 
 
 def test_jerk_and_task_norms_match_ipopt(insertion_model, insertion_joint_path):
@@ -111,6 +138,7 @@ def test_jerk_and_task_norms_match_ipopt(insertion_model, insertion_joint_path):
         reference = ipopt_min_time(path, lim, joint_path=joint_path, n_grid=500)
         assert abs(float(ours.T_f) / reference - 1) < 0.005, (name, float(ours.T_f), reference)
         assert phase_ratios(ours.t, ours.s, path, lim, joint_path=joint_path).max() <= FEASIBLE, name
+        assert_feasible_between_samples(ours, path, lim, joint_path)
 
 
 def test_batched_solve_equals_single_solves(insertion_model):
@@ -119,7 +147,7 @@ def test_batched_solve_equals_single_solves(insertion_model):
     lim = limits(task_v=[0.3, 0.6, 0.45], task_a=[1.0, 3.0, 2.0])
     one_by_one = min_time_phase(path, lim, n_cells=64, schedule=schedule, lanes=1)
     vmapped = min_time_phase(path, lim, n_cells=64, schedule=schedule, lanes=2)  # two calls, the second padded
-    assert vmapped.ratios.shape == (3, 64 * 4 + 1, 7)
+    assert vmapped.ratios.shape == (3, 64 * 2 + 1, 7)
     for i in range(3):
         one = min_time_phase(path, limits(task_v=lim.task_v[i], task_a=lim.task_a[i]), n_cells=64, schedule=schedule)
         np.testing.assert_allclose(np.asarray(one_by_one.T_f[i]), np.asarray(one.T_f), rtol=1e-12)
