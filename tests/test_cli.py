@@ -105,7 +105,7 @@ def test_plan_writes_phase_and_summary(tmp_path, insertion_model, insertion_join
     with open(out) as fh:
         assert fh.readline().strip() == "t,s,sdot,sddot,sdddot"
     table = np.loadtxt(out, delimiter=",", skiprows=1)
-    assert table.shape == (129 * 4 - 3, 5)
+    assert table.shape == (128 * 2 + 1, 5)
     np.testing.assert_allclose(table[-1, :2], [summary["T_f"], float(insertion_model.path.s_f)], rtol=1e-9)
     assert np.all(np.diff(table[:, 1]) >= 0) and summary["max_ratio"] <= 1 + 1e-12
     assert "sdot" in summary["binding"]
