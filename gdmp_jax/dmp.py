@@ -26,6 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from gdmp_jax import _validation
+from gdmp_jax.hermite import HermiteTable, hermite_table
 from gdmp_jax.path import GeometricPath, evaluate
 from gdmp_jax.phase import Phase
 
@@ -36,6 +37,7 @@ __all__ = [
     "default_gains",
     "scaling",
     "scaled_path",
+    "scaled_path_table",
     "reference",
     "obstacle_acceleration",
     "rollout",
@@ -122,6 +124,20 @@ def scaled_path(path: GeometricPath, s, eta, goal, order: int = 2) -> tuple[jax.
     """
     values = evaluate(path, s, order=order)
     return (goal + eta * (values[0] - path.goal),) + tuple(eta * v for v in values[1:])
+
+
+def scaled_path_table(path: GeometricPath, eta, goal, n_knots: int = 1024) -> HermiteTable:
+    """:func:`scaled_path` to second order as a cubic Hermite table (:mod:`gdmp_jax.hermite`).
+
+    Columns ``[y_ref, E y*', E y*'']`` (3 d), for inner loops that evaluate one path at many
+    phases; read back with ``jnp.split(interpolate(table, s), 3, axis=-1)``.
+    """
+
+    def fn(s):
+        y_ref, dy, ddy, dddy = scaled_path(path, s, eta, goal, order=3)
+        return jnp.concatenate([y_ref, dy, ddy], -1), jnp.concatenate([dy, ddy, dddy], -1)
+
+    return hermite_table(fn, path.s_f, n_knots)
 
 
 def reference(path: GeometricPath, s, sdot, sddot, eta, goal):

@@ -34,7 +34,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from gdmp_jax import _validation
-from gdmp_jax.dmp import Gains, default_gains, scaled_path, scaling
+from gdmp_jax.dmp import Gains, default_gains, scaled_path_table, scaling
+from gdmp_jax.hermite import interpolate
 from gdmp_jax.path import GeometricPath
 from gdmp_jax.robot.tracking import TrackingRobot
 
@@ -81,6 +82,8 @@ class LoopConfig(NamedTuple):
         length ``window``), so the loop carries O(1) state instead of a window of samples.
     record : also return the trajectories. completion : fraction of ``s_f`` that counts as done.
     force_floor : below this ``||F_h||`` [N] the direction cosine is not counted.
+    path_knots : knots of the Hermite table through which the loop reads the scaled path
+        (:func:`gdmp_jax.dmp.scaled_path_table`; relative error about 1e-10 at 1,024).
     """
 
     dt: float = 1e-3
@@ -90,6 +93,7 @@ class LoopConfig(NamedTuple):
     record: bool = False
     completion: float = 0.99
     force_floor: float = 0.1
+    path_knots: int = 1024
 
 
 class LoopMetrics(NamedTuple):
@@ -244,8 +248,10 @@ def simulate(
     s_goal = jnp.clip(params.s_stop, 1e-9, s_f)
     robot = TrackingRobot(config.max_delay, config.dt) if robot is None else robot
 
+    table = scaled_path_table(path, eta, goal, config.path_knots)
+
     def scaled(s, order):
-        return scaled_path(path, s, eta, goal, order)
+        return tuple(jnp.split(interpolate(table, s), 3, axis=-1)[: order + 1])
 
     def intention(t):
         s_end = jnp.clip(params.s_stop, 0.0, s_f)

@@ -45,6 +45,7 @@ import numpy as np
 import optax
 
 from gdmp_jax import _validation
+from gdmp_jax.hermite import HermiteTable, hermite_table, interpolate
 from gdmp_jax.path import GeometricPath, evaluate
 from gdmp_jax.phase import Phase
 
@@ -215,32 +216,14 @@ def _path_derivatives(path, eta, joint_path, s, order: int, task: bool = True):
     return [jnp.concatenate(columns, -1) for columns in zip(*parts)]
 
 
-def _hermite_table(path, eta, joint_path, n_knots: int, task: bool = True):
-    """Values ``[p', p'']`` and slopes ``[p'', p''']`` of the path derivatives at ``n_knots + 1`` knots.
+def _path_table(path, eta, joint_path, n_knots: int, task: bool) -> HermiteTable:
+    """Hermite table of the first and second path derivatives ``[eta y*, q*]``: C = 2 (d + n)."""
 
-    The table of a cubic Hermite interpolant (:func:`_interpolate`) on the uniform knots
-    ``s_j = j s_f / n_knots``: (n_knots + 1, 2 (d + n)) each.
-    """
-    d1, d2, d3 = _path_derivatives(path, eta, joint_path, jnp.linspace(0.0, path.s_f, n_knots + 1), 3, task)
-    return jnp.concatenate([d1, d2], -1), jnp.concatenate([d2, d3], -1)
+    def fn(s):
+        d1, d2, d3 = _path_derivatives(path, eta, joint_path, s, 3, task)
+        return jnp.concatenate([d1, d2], -1), jnp.concatenate([d2, d3], -1)
 
-
-def _interpolate(table, s, s_f):
-    """First and second path derivatives at ``s`` (M,) from a :func:`_hermite_table`: 2 x (M, d + n).
-
-    Cubic Hermite on each knot interval: C1 in ``s``, so the optimiser sees a smooth objective.
-    Its error is below ``(h / sigma)^4 / 384`` of the value, ``h`` the knot spacing and ``sigma``
-    the RBF width, about 1e-10 with 1,024 knots on the authors' 22 basis functions.
-    """
-    values, slopes = table
-    n_knots = values.shape[0] - 1
-    h = s_f / n_knots
-    x = s / h
-    j = jnp.clip(jnp.floor(x), 0, n_knots - 1).astype(jnp.int32)
-    u = (x - j)[:, None]
-    interpolated = ((1 + 2 * u) * (1 - u) ** 2 * values[j] + u * (1 - u) ** 2 * h * slopes[j]
-                    + u**2 * (3 - 2 * u) * values[j + 1] + u**2 * (u - 1) * h * slopes[j + 1])
-    return jnp.split(interpolated, 2, axis=-1)
+    return hermite_table(fn, path.s_f, n_knots)
 
 
 _ORDERS = {"sdot": 1, "sddot": 2, "sdddot": 3, "task_v": 1, "task_a": 2, "joint_v": 1, "joint_a": 2}
@@ -250,7 +233,7 @@ def _squared_ratios(theta, geometry, s_f, n_task: int, lim: Limits, active, degr
     """Squared ratio of every constrained quantity to its limit at each cell sample, for ``T_f = 1``.
 
     ``geometry(s)`` returns the first and second path derivatives ``[eta y*, q*]`` (M, d + n)
-    at the samples (exact, :func:`_path_derivatives`, or interpolated, :func:`_interpolate`);
+    at the samples (exact, :func:`_path_derivatives`, or from a :func:`_path_table`);
     the first ``n_task`` columns are the task path. ``active`` names the groups to compute.
 
     Returns
@@ -327,9 +310,9 @@ def _solve_single(path, eta, joint_path, lim, active, degree, n_cells, oversampl
     theta = jnp.zeros(n_cells // 2 ** (schedule.levels - 1) - degree, dtype)
     task = "task_v" in active or "task_a" in active
     joint_path = joint_path if "joint_v" in active or "joint_a" in active else None
-    table = _hermite_table(path, eta, joint_path, schedule.knots, task)
+    table = _path_table(path, eta, joint_path, schedule.knots, task)
     problem = (path.s_f, path.weights.shape[-1] if task else 0, lim, active, degree, oversample)
-    interpolated = lambda s: _interpolate(table, s, path.s_f)  # noqa: E731
+    interpolated = lambda s: jnp.split(interpolate(table, s), 2, axis=-1)  # noqa: E731
     required = lambda x: _log_required(_squared_ratios(x, interpolated, *problem))  # noqa: E731
     for level, level_temperatures in enumerate(temperatures):
         if level:

@@ -1,0 +1,55 @@
+"""Cubic Hermite tables of smooth functions of the arc length, for inner loops.
+
+Evaluating ``y*(s)`` (eq. 10) costs ``n_basis`` exponentials per point and derivative order.
+Where a loop evaluates the same path at millions of points (the min-time optimiser, the
+closed-loop simulation), a table of the values and slopes at uniform knots followed by cubic
+Hermite interpolation costs two row gathers and a few multiply-adds instead. The interpolant is
+C1 in ``s``, exact for cubics, and its error is below ``h^4 max|f''''| / 384`` for knot spacing
+``h``: with 1,024 knots on the authors' 22 Gaussians (width ``sigma ~ s_f / 19``) about 1e-10
+of the value for the second derivative, far below float32 rounding.
+"""
+
+from __future__ import annotations
+
+from typing import Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+__all__ = ["HermiteTable", "hermite_table", "interpolate"]
+
+
+class HermiteTable(NamedTuple):
+    """Values and slopes of ``C`` functions at ``n_knots + 1`` uniform knots on ``[0, s_f]``.
+
+    Attributes
+    ----------
+    values, slopes : (n_knots + 1, C) ``f(s_j)`` and ``f'(s_j)``, ``s_j = j s_f / n_knots``.
+    s_f : () end of the interval. One table; ``vmap`` for a batch of tables.
+    """
+
+    values: jax.Array
+    slopes: jax.Array
+    s_f: jax.Array
+
+
+def hermite_table(fn: Callable, s_f, n_knots: int = 1024) -> HermiteTable:
+    """Tabulate ``fn(s) -> (f (K, C), f' (K, C))`` at ``n_knots + 1`` uniform knots of ``[0, s_f]``."""
+    if int(n_knots) != n_knots or n_knots < 1:
+        raise ValueError(f"n_knots must be a positive integer, got {n_knots}")
+    values, slopes = fn(jnp.linspace(0.0, s_f, int(n_knots) + 1))
+    return HermiteTable(values=values, slopes=slopes, s_f=jnp.asarray(s_f))
+
+
+def interpolate(table: HermiteTable, s) -> jax.Array:
+    """The tabulated functions at ``s`` (...,) by cubic Hermite interpolation: (..., C).
+
+    Outside ``[0, s_f]`` the end intervals' cubics extrapolate. Differentiable in ``s``.
+    """
+    n_knots = table.values.shape[-2] - 1
+    h = table.s_f / n_knots
+    x = jnp.asarray(s) / h
+    j = jnp.clip(jnp.floor(x), 0, n_knots - 1).astype(jnp.int32)
+    u = (x - j)[..., None]
+    return ((1 + 2 * u) * (1 - u) ** 2 * table.values[j] + u * (1 - u) ** 2 * h * table.slopes[j]
+            + u**2 * (3 - 2 * u) * table.values[j + 1] + u**2 * (u - 1) * h * table.slopes[j + 1])
