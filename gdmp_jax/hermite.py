@@ -5,8 +5,8 @@ Where a loop evaluates the same path at millions of points (the min-time optimis
 closed-loop simulation), a table of the values and slopes at uniform knots followed by cubic
 Hermite interpolation costs two row gathers and a few multiply-adds instead. The interpolant is
 C1 in ``s``, exact for cubics, and its error is below ``h^4 max|f''''| / 384`` for knot spacing
-``h``: with 1,024 knots on the authors' 22 Gaussians (width ``sigma ~ s_f / 19``) about 1e-10
-of the value for the second derivative, far below float32 rounding.
+``h``: with 1,024 knots on the authors' 22 Gaussians about 2e-9 of the largest value for the
+second derivative of the path, far below float32 rounding.
 """
 
 from __future__ import annotations

@@ -83,7 +83,7 @@ class LoopConfig(NamedTuple):
     record : also return the trajectories. completion : fraction of ``s_f`` that counts as done.
     force_floor : below this ``||F_h||`` [N] the direction cosine is not counted.
     path_knots : knots of the Hermite table through which the loop reads the scaled path
-        (:func:`gdmp_jax.dmp.scaled_path_table`; relative error about 1e-10 at 1,024).
+        (:func:`gdmp_jax.dmp.scaled_path_table`; relative error about 1e-9 at 1,024).
     """
 
     dt: float = 1e-3

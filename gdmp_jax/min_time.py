@@ -84,7 +84,7 @@ class Schedule(NamedTuple):
     converge in a few dozen steps, the fine ones keep improving) warm-started from the previous
     one (continuation). The optimiser sees the path
     derivatives through a cubic Hermite table on ``knots`` uniform intervals of ``s`` (relative
-    error about 1e-10); the finishing step evaluates the path exactly.
+    error about 1e-9); the finishing step evaluates the path exactly.
     """
 
     levels: int = 5

@@ -97,3 +97,30 @@ def test_batched_fit_equals_single_and_float32(insertion_demo):
 def test_n_basis_below_two_is_rejected(insertion_model):
     with pytest.raises(ValueError, match="n_basis must be an integer >= 2"):
         fit_path(insertion_model.samples, n_basis=1)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_hermite_table_matches_the_path_and_its_next_derivative(seed):
+    """Scaled-path table (values and autodiff slope) against closed-form evaluation at 20,000 phases.
+
+    Tolerances, relative to each derivative's largest value: 1e-8 for the values (the error
+    bound h^4 max|f^(4)| / 384 is ~2e-9 at 1,024 knots on 22 Gaussians), 1e-6 for the slope
+    (the derivative of the interpolant is one order less accurate in h).
+    """
+    from gdmp_jax.dmp import scaled_path, scaled_path_table
+    from gdmp_jax.hermite import hermite_table, interpolate
+
+    rng = np.random.default_rng(seed)
+    path = random_path(rng)
+    eta, goal = jnp.asarray(rng.uniform(0.5, 2.0, 3)), jnp.asarray(rng.normal(size=3))
+    table = scaled_path_table(path, eta, goal)
+    s = jnp.asarray(rng.uniform(0.0, float(path.s_f), 20_000))
+    exact = scaled_path(path, s, eta, goal, order=3)
+    read = jnp.split(interpolate(table, s), 3, axis=-1)
+    slope = jax.vmap(jax.jacfwd(lambda x: interpolate(table, x)))(s)
+    for k in range(3):
+        scale = float(jnp.max(jnp.abs(exact[k])))
+        np.testing.assert_allclose(read[k], exact[k], rtol=0, atol=1e-8 * scale)
+        np.testing.assert_allclose(slope[:, 3 * k: 3 * k + 3], exact[k + 1], rtol=0, atol=1e-6 * float(jnp.max(jnp.abs(exact[k + 1]))))
+    with pytest.raises(ValueError, match="n_knots"):
+        hermite_table(lambda x: (x, x), 1.0, 0)
