@@ -238,8 +238,9 @@ def _squared_ratios(theta, geometry, s_f, n_task: int, lim: Limits, active, degr
 
     Returns
     -------
-    dict group -> (n_cells (oversample + 1), k) at the :func:`_cell_samples`: one column for the phase limits and the task norms, one per joint for
-    the joint groups (so that the smooth maximum sees no inner ``max``).
+    dict group -> (n_cells (oversample + 1), k) at the :func:`_cell_samples`: one column for
+    the phase limits and the task norms, one per joint for the joint groups (so that the smooth
+    maximum sees no inner ``max``).
     """
     s, a1, a2, a3 = (x.reshape(-1) for x in _cell_samples(theta, s_f, degree, oversample))
     first, second = geometry(s)
@@ -256,7 +257,7 @@ def _squared_ratios(theta, geometry, s_f, n_task: int, lim: Limits, active, degr
 
 
 def _log_required(squared: dict):
-    """``log`` of the duration each constrained quantity needs at each sample: (M, columns).
+    """``log`` of the duration each constrained quantity needs at each cell sample: (N, columns).
 
     ``squared`` are the :func:`_squared_ratios`; ``T = ratio^(1/p)``. A squared ratio below
     1e-30 never binds (it would ask for ``T_f < 1e-5`` s); the floor keeps the logarithm and its
