@@ -24,9 +24,10 @@ duration is closed-form,
 and the problem (23) becomes the unconstrained minimax ``min_theta log T_f(theta)``. Optax L-BFGS
 minimises a log-sum-exp smoothing of it whose temperature decays geometrically from stage to
 stage (a continuation towards the exact maximum), on a spline refined coarse-to-fine by exact
-subdivision (:class:`Schedule`). The finishing step sets ``T_f`` to the exact maximum on the
-output grid, so the returned phase meets every limit there (largest ratio exactly 1); it is
-feasible, not merely penalised. Any positive limits are feasible for a rest-to-rest motion.
+subdivision (:class:`Schedule`). The finishing step sets ``T_f`` to the exact maximum over the
+samples and both one-sided values at every knot, so the returned phase meets every limit there
+(largest ratio exactly 1) and, being smooth within each cell, between samples; it is feasible,
+not merely penalised. Any positive limits are feasible for a rest-to-rest motion.
 
 Constraint groups (columns of :attr:`MinTimePhase.ratios`): phase velocity, acceleration and
 jerk (24); the norms of the task-space velocity and acceleration of the scaled path ``E y*(s)``
@@ -318,7 +319,7 @@ def _solve_single(path, eta, joint_path, lim, active, degree, n_cells, oversampl
     for level, level_temperatures in enumerate(temperatures):
         if level:
             theta = _subdivide(theta, degree)
-        iterations = schedule.iterations if isinstance(schedule.iterations, int) else schedule.iterations[level]
+        iterations = schedule.iterations[level]
         theta, _ = jax.lax.scan(lambda x, eps: (_minimise(x, required, eps, iterations, schedule.memory), None), theta,
                                 jnp.asarray(level_temperatures, dtype))
     exact = lambda s: _path_derivatives(path, eta, joint_path, s, 2, task)  # noqa: E731
@@ -423,6 +424,7 @@ def min_time_phase(path: GeometricPath, lim: Limits, eta=None, joint_path: Geome
     if len(iterations) != schedule.levels or min(iterations) < 1:
         raise ValueError(f"schedule.iterations must be a positive int or one per level ({schedule.levels}), "
                          f"got {schedule.iterations}")
+    schedule = schedule._replace(iterations=tuple(iterations))
     if joint_path is None:
         lim = lim._replace(joint_v=jnp.ones(1), joint_a=jnp.ones(1))
     dtype = path.weights.dtype
