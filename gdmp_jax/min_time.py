@@ -290,18 +290,23 @@ def _subdivide(theta, degree: int):
 
 
 def _minimise(theta, required, eps, iterations: int, memory: int):
-    """``iterations`` L-BFGS steps on ``eps * logsumexp(required / eps)`` (a smooth max)."""
+    """``iterations`` L-BFGS steps on ``eps * logsumexp(required / eps)`` (a smooth max).
+
+    The zoom line search returns the value and gradient at the point it accepts; they are carried
+    to the next step rather than looked up with ``optax.value_and_grad_from_state``, whose
+    ``cond`` becomes a select under ``vmap`` and so evaluates the gradient again every step.
+    """
     optimiser = optax.lbfgs(memory_size=memory)
     objective = lambda x: eps * jax.nn.logsumexp(required(x) / eps)  # noqa: E731
-    value_and_grad = optax.value_and_grad_from_state(objective)
 
     def step(carry, _):
-        x, state = carry
-        value, grad = value_and_grad(x, state=state)
+        x, value, grad, state = carry
         updates, state = optimiser.update(grad, state, x, value=value, grad=grad, value_fn=objective)
-        return (optax.apply_updates(x, updates), state), None
+        linesearch = state[-1]
+        return (optax.apply_updates(x, updates), linesearch.value, linesearch.grad, state), None
 
-    (theta, _), _ = jax.lax.scan(step, (theta, optimiser.init(theta)), None, length=iterations)
+    value, grad = jax.value_and_grad(objective)(theta)
+    (theta, *_), _ = jax.lax.scan(step, (theta, value, grad, optimiser.init(theta)), None, length=iterations)
     return theta
 
 
@@ -332,32 +337,38 @@ def _solve_single(path, eta, joint_path, lim, active, degree, n_cells, oversampl
                         max_ratio=jnp.max(ratios))
 
 
-@functools.partial(jax.jit, static_argnames=("active", "degree", "n_cells", "oversample", "schedule", "batch_dims"))
-def _solve(path, eta, joint_path, lim, active, degree, n_cells, oversample, schedule, batch_dims):
+@functools.partial(jax.jit, static_argnames=("active", "degree", "n_cells", "oversample", "schedule", "batch_dims",
+                                             "shared"))
+def _solve(path, eta, joint_path, lim, active, degree, n_cells, oversample, schedule, batch_dims, shared):
+    """``_solve_single`` vmapped over ``batch_dims`` leading dimensions; ``shared[k]`` marks an
+    unbatched argument, which every lane reads (one path table for the batch, not one per lane)."""
     fn = functools.partial(_solve_single, active=active, degree=degree, n_cells=n_cells, oversample=oversample,
                            schedule=schedule)
     for _ in range(batch_dims):
-        fn = jax.vmap(fn)
+        fn = jax.vmap(fn, in_axes=tuple(None if one else 0 for one in shared))
     return fn(path, eta, joint_path, lim)
 
 
-def _solve_in_chunks(problem, batch_shape, lanes: int, **static):
+def _solve_in_chunks(problem, batch_shape, lanes: int, shared, **static):
     """``_solve`` over the flattened batch, ``lanes`` problems per vmapped call (the last one padded).
 
     With ``lanes = 1`` each problem is solved unbatched: a vmap, even of one lane, turns the
     optimiser's ``cond`` branches into selects that evaluate both sides (about 3x the work).
     """
     size = int(np.prod(batch_shape))
-    flat = jax.tree_util.tree_map(lambda x: x.reshape((size,) + x.shape[len(batch_shape):]), problem)
+    flatten = lambda x: x.reshape((size,) + x.shape[len(batch_shape):])  # noqa: E731
+    flat = [arg if one else jax.tree_util.tree_map(flatten, arg) for arg, one in zip(problem, shared)]
+    take = lambda index: [arg if one else jax.tree_util.tree_map(lambda x: x[index], arg)  # noqa: E731
+                          for arg, one in zip(flat, shared)]
     chunks = []
     for start in range(0, size, lanes):
         if lanes == 1:
-            one = _solve(*jax.tree_util.tree_map(lambda x: x[start], flat), batch_dims=0, **static)
-            chunks.append(jax.tree_util.tree_map(lambda x: x[None], one))
+            solved = _solve(*take(start), batch_dims=0, shared=shared, **static)
+            chunks.append(jax.tree_util.tree_map(lambda x: x[None], solved))
             continue
         index = np.minimum(np.arange(start, start + lanes), size - 1)
-        chunk = jax.tree_util.tree_map(lambda x: x[index], flat)
-        chunks.append(jax.tree_util.tree_map(lambda x: x[: size - start], _solve(*chunk, batch_dims=1, **static)))
+        solved = _solve(*take(index), batch_dims=1, shared=shared, **static)
+        chunks.append(jax.tree_util.tree_map(lambda x: x[: size - start], solved))
     out = jax.tree_util.tree_map(lambda *x: jnp.concatenate(x), *chunks)
     return jax.tree_util.tree_map(lambda x: x.reshape(batch_shape + x.shape[1:]), out)
 
@@ -431,15 +442,15 @@ def min_time_phase(path: GeometricPath, lim: Limits, eta=None, joint_path: Geome
     eta = jnp.ones(path.weights.shape[-1], dtype) if eta is None else jnp.asarray(eta, dtype)
     lim = Limits(*(_broadcast(jnp.asarray(x, dtype), batch_shape, core) for x, core in zip(lim, (0,) * 5 + (1, 1))))
     eta = _broadcast(eta, batch_shape, 1)
-    path = _broadcast_path(path, batch_shape)
-    joint_path = None if joint_path is None else _broadcast_path(joint_path, batch_shape)
+    # a path without batch dimensions is shared by all lanes, not broadcast: one table per batch
+    shared = (path.weights.ndim == 2, False, joint_path is None or joint_path.weights.ndim == 2, False)
     static = {"active": _active_groups(lim, joint_path is not None, concrete), "degree": degree, "n_cells": n_cells,
               "oversample": oversample, "schedule": schedule}
     if lanes is None:
         lanes = 1 if jax.default_backend() == "cpu" else max(1, int(np.prod(batch_shape)))
     if concrete and batch_shape and lanes < int(np.prod(batch_shape)):
-        return _solve_in_chunks((path, eta, joint_path, lim), tuple(batch_shape), lanes, **static)
-    return _solve(path, eta, joint_path, lim, batch_dims=len(batch_shape), **static)
+        return _solve_in_chunks((path, eta, joint_path, lim), tuple(batch_shape), lanes, shared, **static)
+    return _solve(path, eta, joint_path, lim, batch_dims=len(batch_shape), shared=shared, **static)
 
 
 def _active_groups(lim: Limits, has_joint_path: bool, concrete: bool) -> tuple[str, ...]:
@@ -456,12 +467,6 @@ def _active_groups(lim: Limits, has_joint_path: bool, concrete: bool) -> tuple[s
 
 def _broadcast(x, batch_shape, core_ndim: int):
     return jnp.broadcast_to(x, batch_shape + jnp.shape(x)[jnp.ndim(x) - core_ndim:])
-
-
-def _broadcast_path(path: GeometricPath, batch_shape) -> GeometricPath:
-    if path.weights.ndim > 2:
-        return path
-    return jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, batch_shape + jnp.shape(x)), path)
 
 
 def phase_ratios(t, s, path: GeometricPath, lim: Limits, eta=None, joint_path: GeometricPath | None = None):
