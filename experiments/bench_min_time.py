@@ -1,6 +1,7 @@
 """Benchmark: the min-time phase (optax L-BFGS) against TOPP-RA and CasADi/IPOPT.
 
 Usage: python experiments/bench_min_time.py [--batch N] [--sequential 16] [--float32]
+       [--linesearch auto|zoom|parallel] [--memory 20] [--trial-steps 4,2,1,0.5,0.25,0.125]
 
 Problems, on the embedded insertion demonstration with the Panda joint path q*(s):
 - ``joints``: the Panda joint limits (26) alone (TOPP-RA and IPOPT can both solve it);
@@ -25,7 +26,7 @@ from _common import best_time, write_json
 
 from gdmp_jax.demos import make_demo
 from gdmp_jax.io import fit_model, with_joint_path
-from gdmp_jax.min_time import limits, min_time_phase
+from gdmp_jax.min_time import Schedule, limits, min_time_phase
 from gdmp_jax.robot.panda import QDDOT_MAX, QDOT_MAX
 
 PROBLEMS = {
@@ -58,6 +59,11 @@ def main() -> None:
     parser.add_argument("--float32", action="store_true", help="solve in float32 (default float64)")
     parser.add_argument("--lanes", type=int, default=None, help="problems per vmapped call (default: min_time_phase's)")
     parser.add_argument("--skip-single", action="store_true", help="only the batch")
+    parser.add_argument("--linesearch", default="auto", choices=("auto", "zoom", "parallel"),
+                        help="the batch's line search (Schedule.linesearch; auto = parallel when vmapped)")
+    parser.add_argument("--memory", type=int, default=Schedule().memory, help="L-BFGS memory of the batch")
+    parser.add_argument("--trial-steps", default=",".join(map(str, Schedule().trial_steps)),
+                        help="the parallel line search's trial step factors, comma-separated")
     args = parser.parse_args()
     gpu = jax.default_backend() == "gpu"
     batch = args.batch or (1024 if gpu else 32)
@@ -95,10 +101,16 @@ def main() -> None:
     rng = np.random.default_rng(0)
     factors = rng.uniform(0.5, 1.5, (batch, 2))
     lim = limits(joint_v=factors[:, :1] * QDOT_MAX, joint_a=factors[:, 1:] * QDDOT_MAX)
-    solve = lambda: min_time_phase(path, lim, joint_path=joints, lanes=args.lanes).T_f.block_until_ready()  # noqa: E731
+    trial_steps = tuple(float(x) for x in args.trial_steps.split(","))
+    schedule = Schedule(linesearch=args.linesearch, memory=args.memory, trial_steps=trial_steps)
+    solve = lambda: min_time_phase(path, lim, joint_path=joints, lanes=args.lanes,  # noqa: E731
+                                   schedule=schedule).T_f.block_until_ready()
     T_batch, compile_and_run = timed(solve)
     wall = best_time(solve, 2)
-    report["batch"] = {"problems": batch, "lanes": args.lanes, "wall_s": wall, "first_call_s": compile_and_run, "problems_per_s": batch / wall}
+    report["batch"] = {"problems": batch, "lanes": args.lanes, "linesearch": args.linesearch, "memory": args.memory,
+                       "trial_steps": trial_steps,
+                       "wall_s": wall, "first_call_s": compile_and_run, "problems_per_s": batch / wall,
+                       "T_f_mean": float(np.mean(T_batch)), "T_f_first": np.asarray(T_batch)[:16].tolist()}
     if ref is not None:
         k = min(args.sequential, batch)
         start = time.perf_counter()

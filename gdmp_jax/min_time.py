@@ -85,7 +85,10 @@ class Schedule(NamedTuple):
     converge in a few dozen steps, the fine ones keep improving) warm-started from the previous
     one (continuation). The optimiser sees the path
     derivatives through a cubic Hermite table on ``knots`` uniform intervals of ``s`` (relative
-    error about 1e-9); the finishing step evaluates the path exactly.
+    error about 1e-9); the finishing step evaluates the path exactly. ``linesearch`` is
+    ``"zoom"`` (optax's, about 1.2 trials a step), ``"parallel"`` (six trial steps at once, no
+    ``while`` loop: for vmapped batches, see :func:`_minimise`) or ``"auto"`` (parallel for a
+    vmapped batch, zoom for a single problem).
     """
 
     levels: int = 5
@@ -95,6 +98,8 @@ class Schedule(NamedTuple):
     temperature_end: float = 1e-4
     memory: int = 20
     knots: int = 1024
+    linesearch: str = "auto"
+    trial_steps: tuple[float, ...] = (4.0, 2.0, 1.0, 0.5, 0.25, 0.125)
 
 
 class MinTimePhase(NamedTuple):
@@ -289,28 +294,61 @@ def _subdivide(theta, degree: int):
     return jnp.log(finer)
 
 
-def _minimise(theta, required, eps, iterations: int, memory: int):
-    """``iterations`` L-BFGS steps on ``eps * logsumexp(required / eps)`` (a smooth max).
+def _minimise(theta, required, eps, iterations: int, memory: int, linesearch: str, trial_steps=()):
+    """``iterations`` L-BFGS steps (optax) on ``eps * logsumexp(required / eps)`` (a smooth max).
 
-    The zoom line search returns the value and gradient at the point it accepts; they are carried
-    to the next step rather than looked up with ``optax.value_and_grad_from_state``, whose
-    ``cond`` becomes a select under ``vmap`` and so evaluates the gradient again every step.
+    ``linesearch = "zoom"``: optax's zoom line search. The value and gradient at the point it
+    accepts are carried to the next step, not looked up with ``optax.value_and_grad_from_state``,
+    whose ``cond`` becomes a select under ``vmap`` and would evaluate the gradient again.
+
+    ``linesearch = "parallel"``, for vmapped batches, where a ``while`` loop runs until its
+    slowest lane is done (up to ~17 zoom trials against a mean of 1.2): every step evaluates the
+    value and gradient at ``trial_steps`` times the last accepted step size at once and
+    takes the lowest value among the trials meeting the strong Wolfe conditions (c1 = 1e-4,
+    c2 = 0.9), else among those meeting sufficient decrease, else stays put and next time
+    scales the trials down as far again. No data-dependent loop remains.
     """
-    optimiser = optax.lbfgs(memory_size=memory)
     objective = lambda x: eps * jax.nn.logsumexp(required(x) / eps)  # noqa: E731
+    value_and_grad = jax.value_and_grad(objective)
+    value, grad = value_and_grad(theta)
+    if linesearch == "zoom":
+        optimiser = optax.lbfgs(memory_size=memory)
 
-    def step(carry, _):
-        x, value, grad, state = carry
-        updates, state = optimiser.update(grad, state, x, value=value, grad=grad, value_fn=objective)
-        linesearch = state[-1]
-        return (optax.apply_updates(x, updates), linesearch.value, linesearch.grad, state), None
+        def zoom_step(carry, _):
+            x, value, grad, state = carry
+            updates, state = optimiser.update(grad, state, x, value=value, grad=grad, value_fn=objective)
+            accepted = state[-1]
+            return (optax.apply_updates(x, updates), accepted.value, accepted.grad, state), None
 
-    value, grad = jax.value_and_grad(objective)(theta)
-    (theta, *_), _ = jax.lax.scan(step, (theta, value, grad, optimiser.init(theta)), None, length=iterations)
+        (theta, *_), _ = jax.lax.scan(zoom_step, (theta, value, grad, optimiser.init(theta)), None, length=iterations)
+        return theta
+
+    direction = optax.scale_by_lbfgs(memory_size=memory)
+    factors = jnp.asarray(trial_steps, theta.dtype)
+
+    def parallel_step(carry, _):
+        x, value, grad, state, last = carry
+        d, state = direction.update(grad, state, x)  # the step is -size * d
+        slope = -jnp.vdot(grad, d)
+        sizes = last * factors
+        values, grads = jax.vmap(value_and_grad)(x[None] - sizes[:, None] * d)
+        slopes = -grads @ d
+        decrease = (values <= value + 1e-4 * sizes * slope) & jnp.isfinite(values)
+        wolfe = decrease & (jnp.abs(slopes) <= 0.9 * jnp.abs(slope))
+        best = jnp.argmin(jnp.where(jnp.where(jnp.any(wolfe), wolfe, decrease), values, jnp.inf))
+        accepted = jnp.any(decrease)
+        x = jnp.where(accepted, x - sizes[best] * d, x)
+        value, grad = jnp.where(accepted, values[best], value), jnp.where(accepted, grads[best], grad)
+        last = jnp.clip(jnp.where(accepted, sizes[best], sizes[-1] * factors[-1]), 1e-12, 1.0)
+        return (x, value, grad, state, last), None
+
+    init = (theta, value, grad, direction.init(theta), jnp.ones((), theta.dtype))
+    (theta, *_), _ = jax.lax.scan(parallel_step, init, None, length=iterations)
     return theta
 
 
-def _solve_single(path, eta, joint_path, lim, active, degree, n_cells, oversample, schedule: Schedule):
+def _solve_single(path, eta, joint_path, lim, active, degree, n_cells, oversample, schedule: Schedule,
+                  linesearch: str):
     dtype = path.weights.dtype
     temperatures = np.geomspace(schedule.temperature_start, schedule.temperature_end,
                                 schedule.levels * schedule.stages_per_level).reshape(schedule.levels, -1)
@@ -325,8 +363,9 @@ def _solve_single(path, eta, joint_path, lim, active, degree, n_cells, oversampl
         if level:
             theta = _subdivide(theta, degree)
         iterations = schedule.iterations[level]
-        theta, _ = jax.lax.scan(lambda x, eps: (_minimise(x, required, eps, iterations, schedule.memory), None), theta,
-                                jnp.asarray(level_temperatures, dtype))
+        stage = lambda x, eps: (_minimise(x, required, eps, iterations, schedule.memory, linesearch,
+                                                  schedule.trial_steps), None)  # noqa: E731
+        theta, _ = jax.lax.scan(stage, theta, jnp.asarray(level_temperatures, dtype))
     exact = lambda s: _path_derivatives(path, eta, joint_path, s, 2, task)  # noqa: E731
     squared = _squared_ratios(theta, exact, *problem)
     T_f = jnp.exp(jnp.max(_log_required(squared)))
@@ -342,8 +381,11 @@ def _solve_single(path, eta, joint_path, lim, active, degree, n_cells, oversampl
 def _solve(path, eta, joint_path, lim, active, degree, n_cells, oversample, schedule, batch_dims, shared):
     """``_solve_single`` vmapped over ``batch_dims`` leading dimensions; ``shared[k]`` marks an
     unbatched argument, which every lane reads (one path table for the batch, not one per lane)."""
+    linesearch = schedule.linesearch
+    if linesearch == "auto":
+        linesearch = "parallel" if batch_dims else "zoom"
     fn = functools.partial(_solve_single, active=active, degree=degree, n_cells=n_cells, oversample=oversample,
-                           schedule=schedule)
+                           schedule=schedule, linesearch=linesearch)
     for _ in range(batch_dims):
         fn = jax.vmap(fn, in_axes=tuple(None if one else 0 for one in shared))
     return fn(path, eta, joint_path, lim)
@@ -396,8 +438,10 @@ def min_time_phase(path: GeometricPath, lim: Limits, eta=None, joint_path: Geome
         default 2 when a jerk limit is finite, else 1. Pass it explicitly under ``jit``.
     schedule : Schedule of the optimiser.
     lanes : problems solved side by side in one vmapped call; further chunks of ``lanes``
-        follow one after another. A vmapped L-BFGS line search lasts as long as its slowest
-        lane's, so wide lanes pay off only where the hardware runs them in parallel. Default:
+        follow one after another. A vmapped batch takes the parallel line search by default
+        (``schedule.linesearch``), which costs six objective evaluations a step against about
+        1.2 for a single problem's zoom search, so wide lanes pay off only where the hardware
+        runs them in parallel. Default:
         the whole batch on a GPU/TPU, 1 on the CPU. Ignored when traced (then one ``vmap``).
 
     Returns
@@ -435,6 +479,11 @@ def min_time_phase(path: GeometricPath, lim: Limits, eta=None, joint_path: Geome
     if len(iterations) != schedule.levels or min(iterations) < 1:
         raise ValueError(f"schedule.iterations must be a positive int or one per level ({schedule.levels}), "
                          f"got {schedule.iterations}")
+    if schedule.linesearch not in ("auto", "zoom", "parallel"):
+        raise ValueError(f"schedule.linesearch must be 'auto', 'zoom' or 'parallel', got {schedule.linesearch!r}")
+    if not schedule.trial_steps or min(schedule.trial_steps) <= 0 or max(schedule.trial_steps) <= 1:
+        raise ValueError(f"schedule.trial_steps must be > 0 with one > 1 (the step size must be able to grow), "
+                         f"got {schedule.trial_steps}")
     schedule = schedule._replace(iterations=tuple(iterations))
     if joint_path is None:
         lim = lim._replace(joint_v=jnp.ones(1), joint_a=jnp.ones(1))

@@ -56,8 +56,8 @@ def stack(trees):
     return jax.tree_util.tree_map(lambda *x: jnp.stack(x), *trees)
 
 
-@pytest.mark.parametrize("jerk", [False, True])
-def test_straight_lines_reach_the_s_curve_closed_form(jerk):
+@pytest.mark.parametrize("jerk, linesearch", [(False, "zoom"), (True, "zoom"), (False, "parallel"), (True, "parallel")])
+def test_straight_lines_reach_the_s_curve_closed_form(jerk, linesearch):
     rng = np.random.default_rng(3 + jerk)
     n = 6
     lengths = np.concatenate([[1.0, 2.142] if jerk else [1.0, 0.2], rng.uniform(0.1, 2.5, n - 2)])
@@ -66,7 +66,9 @@ def test_straight_lines_reach_the_s_curve_closed_form(jerk):
     j = np.concatenate([[100.0, 100.0], rng.uniform(5.0, 200.0, n - 2)]) if jerk else np.full(n, np.inf)
     paths = stack([straight_path(L) for L in lengths])
     lim = limits(sdot=v, sddot=a, sdddot=j)
-    out = min_time_phase(paths, lim)  # one batched solve (vmap over paths and limits)
+    # one batched solve over paths and limits: one problem per call (zoom line search) or all
+    # six vmapped side by side (the parallel line search that vmapped batches take)
+    out = min_time_phase(paths, lim, lanes=1 if linesearch == "zoom" else n)
     s_f = np.asarray(paths.s_f)
     expected = np.array([s_curve_duration(*args) for args in zip(s_f, v, a, j)])
     if jerk:
@@ -182,3 +184,7 @@ def test_bad_problems(insertion_model):
         min_time_phase(path, limits(sdddot=10.0), degree=1)
     with pytest.raises(ValueError, match="n_cells must be a multiple"):
         min_time_phase(path, limits(sdot=1.0), n_cells=100)
+    with pytest.raises(ValueError, match="schedule.linesearch must be"):
+        min_time_phase(path, limits(sdot=1.0), schedule=Schedule(linesearch="armijo"))
+    with pytest.raises(ValueError, match="schedule.trial_steps must be"):
+        min_time_phase(path, limits(sdot=1.0), schedule=Schedule(trial_steps=(1.0, 0.5)))
