@@ -86,9 +86,9 @@ class Schedule(NamedTuple):
     one (continuation). The optimiser sees the path
     derivatives through a cubic Hermite table on ``knots`` uniform intervals of ``s`` (relative
     error about 1e-9); the finishing step evaluates the path exactly. ``linesearch`` is
-    ``"zoom"`` (optax's, about 1.2 trials a step), ``"parallel"`` (six trial steps at once, no
-    ``while`` loop: for vmapped batches, see :func:`_minimise`) or ``"auto"`` (parallel for a
-    vmapped batch, zoom for a single problem).
+    ``"zoom"`` (optax's, about 1.2 trials a step), ``"parallel"`` (the ``trial_steps`` times the
+    last accepted step size at once, no ``while`` loop: for vmapped batches, see
+    :func:`_minimise`) or ``"auto"`` (parallel for a vmapped batch, zoom for a single problem).
     """
 
     levels: int = 5
@@ -294,7 +294,7 @@ def _subdivide(theta, degree: int):
     return jnp.log(finer)
 
 
-def _minimise(theta, required, eps, iterations: int, memory: int, linesearch: str, trial_steps=()):
+def _minimise(theta, required, eps, iterations: int, memory: int, linesearch: str, trial_steps: tuple):
     """``iterations`` L-BFGS steps (optax) on ``eps * logsumexp(required / eps)`` (a smooth max).
 
     ``linesearch = "zoom"``: optax's zoom line search. The value and gradient at the point it
@@ -363,8 +363,8 @@ def _solve_single(path, eta, joint_path, lim, active, degree, n_cells, oversampl
         if level:
             theta = _subdivide(theta, degree)
         iterations = schedule.iterations[level]
-        stage = lambda x, eps: (_minimise(x, required, eps, iterations, schedule.memory, linesearch,
-                                                  schedule.trial_steps), None)  # noqa: E731
+        stage = lambda x, eps: (_minimise(x, required, eps, iterations, schedule.memory,  # noqa: E731
+                                          linesearch, schedule.trial_steps), None)
         theta, _ = jax.lax.scan(stage, theta, jnp.asarray(level_temperatures, dtype))
     exact = lambda s: _path_derivatives(path, eta, joint_path, s, 2, task)  # noqa: E731
     squared = _squared_ratios(theta, exact, *problem)
@@ -439,10 +439,10 @@ def min_time_phase(path: GeometricPath, lim: Limits, eta=None, joint_path: Geome
     schedule : Schedule of the optimiser.
     lanes : problems solved side by side in one vmapped call; further chunks of ``lanes``
         follow one after another. A vmapped batch takes the parallel line search by default
-        (``schedule.linesearch``), which costs six objective evaluations a step against about
-        1.2 for a single problem's zoom search, so wide lanes pay off only where the hardware
-        runs them in parallel. Default:
-        the whole batch on a GPU/TPU, 1 on the CPU. Ignored when traced (then one ``vmap``).
+        (``schedule.linesearch``), which costs one objective evaluation per trial step (six by
+        default) against about 1.2 for a single problem's zoom search, so wide lanes pay off
+        only where the hardware runs them in parallel. Default: the whole batch on a GPU/TPU,
+        1 on the CPU. Ignored when traced (then one ``vmap``).
 
     Returns
     -------
@@ -484,7 +484,7 @@ def min_time_phase(path: GeometricPath, lim: Limits, eta=None, joint_path: Geome
     if not schedule.trial_steps or min(schedule.trial_steps) <= 0 or max(schedule.trial_steps) <= 1:
         raise ValueError(f"schedule.trial_steps must be > 0 with one > 1 (the step size must be able to grow), "
                          f"got {schedule.trial_steps}")
-    schedule = schedule._replace(iterations=tuple(iterations))
+    schedule = schedule._replace(iterations=tuple(iterations), trial_steps=tuple(map(float, schedule.trial_steps)))
     if joint_path is None:
         lim = lim._replace(joint_v=jnp.ones(1), joint_a=jnp.ones(1))
     dtype = path.weights.dtype
