@@ -394,8 +394,10 @@ def _solve(path, eta, joint_path, lim, active, degree, n_cells, oversample, sche
 def _solve_in_chunks(problem, batch_shape, lanes: int, shared, **static):
     """``_solve`` over the flattened batch, ``lanes`` problems per vmapped call (the last one padded).
 
-    With ``lanes = 1`` each problem is solved unbatched: a vmap, even of one lane, turns the
-    optimiser's ``cond`` branches into selects that evaluate both sides (about 3x the work).
+    With ``lanes = 1`` each problem is solved unbatched, with the zoom line search (about 1.2
+    objective evaluations a step): a vmap, even of one lane, would take the parallel line search
+    (one evaluation per trial step), or with ``linesearch="zoom"`` turn its ``cond`` branches
+    into selects that evaluate both sides.
     """
     size = int(np.prod(batch_shape))
     flatten = lambda x: x.reshape((size,) + x.shape[len(batch_shape):])  # noqa: E731
