@@ -1,7 +1,8 @@
 """Benchmark: the min-time phase (optax L-BFGS) against TOPP-RA and CasADi/IPOPT.
 
 Usage: python experiments/bench_min_time.py [--batch N] [--sequential 16] [--float32]
-       [--linesearch auto|zoom|parallel] [--memory 20] [--trial-steps 4,2,1,0.5,0.25,0.125]
+       [--linesearch auto|zoom|parallel] [--memory 20]
+       [--iterations 40,40,60,100,100] [--trial-steps 4,2,1,0.5,0.25,0.125]
 
 Problems, on the embedded insertion demonstration with the Panda joint path q*(s):
 - ``joints``: the Panda joint limits (26) alone (TOPP-RA and IPOPT can both solve it);
@@ -62,6 +63,8 @@ def main() -> None:
     parser.add_argument("--linesearch", default="auto", choices=("auto", "zoom", "parallel"),
                         help="the batch's line search (Schedule.linesearch; auto = parallel when vmapped)")
     parser.add_argument("--memory", type=int, default=Schedule().memory, help="L-BFGS memory of the batch")
+    parser.add_argument("--iterations", default=",".join(map(str, Schedule().iterations)),
+                        help="L-BFGS steps per stage of each level of the batch, comma-separated")
     parser.add_argument("--trial-steps", default=",".join(map(str, Schedule().trial_steps)),
                         help="the parallel line search's trial step factors, comma-separated")
     args = parser.parse_args()
@@ -102,13 +105,14 @@ def main() -> None:
     factors = rng.uniform(0.5, 1.5, (batch, 2))
     lim = limits(joint_v=factors[:, :1] * QDOT_MAX, joint_a=factors[:, 1:] * QDDOT_MAX)
     trial_steps = tuple(float(x) for x in args.trial_steps.split(","))
-    schedule = Schedule(linesearch=args.linesearch, memory=args.memory, trial_steps=trial_steps)
+    iterations = tuple(int(x) for x in args.iterations.split(","))
+    schedule = Schedule(linesearch=args.linesearch, memory=args.memory, trial_steps=trial_steps, iterations=iterations)
     solve = lambda: min_time_phase(path, lim, joint_path=joints, lanes=args.lanes,  # noqa: E731
                                    schedule=schedule).T_f.block_until_ready()
     T_batch, compile_and_run = timed(solve)
     wall = best_time(solve, 2)
     report["batch"] = {"problems": batch, "lanes": args.lanes, "linesearch": args.linesearch, "memory": args.memory,
-                       "trial_steps": trial_steps,
+                       "trial_steps": trial_steps, "iterations": iterations,
                        "wall_s": wall, "first_call_s": compile_and_run, "problems_per_s": batch / wall,
                        "T_f_mean": float(np.mean(T_batch)), "T_f_first": np.asarray(T_batch)[:16].tolist()}
     if ref is not None:
