@@ -2,7 +2,7 @@
 
 Usage: python experiments/bench_min_time.py [--batch N] [--sequential 16] [--float32]
        [--linesearch auto|zoom|parallel] [--memory 20]
-       [--iterations 40,40,60,100,100] [--trial-steps 4,2,1,0.5,0.25,0.125]
+       [--iterations 40,40,60,100,100] [--trial-steps 4,2,1,0.25]
 
 Problems, on the embedded insertion demonstration with the Panda joint path q*(s):
 - ``joints``: the Panda joint limits (26) alone (TOPP-RA and IPOPT can both solve it);

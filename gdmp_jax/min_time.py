@@ -86,9 +86,9 @@ class Schedule(NamedTuple):
     one (continuation). The optimiser sees the path
     derivatives through a cubic Hermite table on ``knots`` uniform intervals of ``s`` (relative
     error about 1e-9); the finishing step evaluates the path exactly. ``linesearch`` is
-    ``"zoom"`` (optax's, about 1.2 trials a step), ``"parallel"`` (the ``trial_steps`` times the
-    last accepted step size at once, no ``while`` loop: for vmapped batches, see
-    :func:`_minimise`) or ``"auto"`` (parallel for a vmapped batch, zoom for a single problem).
+    ``"zoom"`` (optax's, about 1.2 trials a step), ``"parallel"`` (the values at ``trial_steps``
+    times the last accepted step size at once, then one gradient; no ``while`` loop: for
+    vmapped batches, see :func:`_minimise`) or ``"auto"`` (parallel for a vmapped batch, zoom for a single problem).
     """
 
     levels: int = 5
@@ -99,7 +99,7 @@ class Schedule(NamedTuple):
     memory: int = 20
     knots: int = 1024
     linesearch: str = "auto"
-    trial_steps: tuple[float, ...] = (4.0, 2.0, 1.0, 0.5, 0.25, 0.125)
+    trial_steps: tuple[float, ...] = (4.0, 2.0, 1.0, 0.25)
 
 
 class MinTimePhase(NamedTuple):
@@ -189,7 +189,8 @@ def _cell_samples(theta, s_f, degree: int, oversample: int):
     value, d1, d2, integral = (windows @ tab.T for tab in tables)
     h = 1.0 / n_cells
     cell_integral = h * integral[:, -1]
-    before = jnp.concatenate([jnp.zeros(1, c.dtype), jnp.cumsum(cell_integral)[:-1]])
+    # a parallel prefix sum: XLA:GPU fails to compile jnp.cumsum's reduce_window here (see README)
+    before = jnp.concatenate([jnp.zeros(1, c.dtype), jax.lax.associative_scan(jnp.add, cell_integral)[:-1]])
     scale = s_f / jnp.sum(cell_integral)
     return scale * (before[:, None] + h * integral), scale * value, scale * n_cells * d1, scale * n_cells**2 * d2
 
@@ -303,10 +304,14 @@ def _minimise(theta, required, eps, iterations: int, memory: int, linesearch: st
 
     ``linesearch = "parallel"``, for vmapped batches, where a ``while`` loop runs until its
     slowest lane is done (up to ~17 zoom trials against a mean of 1.2): every step evaluates the
-    value and gradient at ``trial_steps`` times the last accepted step size at once and
-    takes the lowest value among the trials meeting the strong Wolfe conditions (c1 = 1e-4,
-    c2 = 0.9), else among those meeting sufficient decrease, else stays put and next time
-    scales the trials down as far again. No data-dependent loop remains.
+    value alone at ``trial_steps`` times the last accepted step size, all at once, takes the
+    lowest among those meeting sufficient decrease (Armijo, c1 = 1e-4), or else stays put and
+    next time scales the trials down as far again, and then evaluates the gradient at the point
+    it has. Where the L-BFGS direction is not a descent direction (a curvature pair with
+    ``s . y < 0``, which no curvature condition rules out) it takes the negative gradient. No
+    data-dependent loop remains, and a step costs ``len(trial_steps)`` values and one gradient,
+    not a gradient per trial: on the GPU the strong Wolfe test on every trial's gradient gave
+    the same T_f at twice the time (README).
     """
     objective = lambda x: eps * jax.nn.logsumexp(required(x) / eps)  # noqa: E731
     value_and_grad = jax.value_and_grad(objective)
@@ -329,16 +334,16 @@ def _minimise(theta, required, eps, iterations: int, memory: int, linesearch: st
     def parallel_step(carry, _):
         x, value, grad, state, last = carry
         d, state = direction.update(grad, state, x)  # the step is -size * d
+        descent = jnp.vdot(grad, d) > 0  # else (curvature pairs with s.y < 0) steepest descent
+        d = jnp.where(descent, d, grad)
         slope = -jnp.vdot(grad, d)
         sizes = last * factors
-        values, grads = jax.vmap(value_and_grad)(x[None] - sizes[:, None] * d)
-        slopes = -grads @ d
+        values = jax.vmap(objective)(x[None] - sizes[:, None] * d)
         decrease = (values <= value + 1e-4 * sizes * slope) & jnp.isfinite(values)
-        wolfe = decrease & (jnp.abs(slopes) <= 0.9 * jnp.abs(slope))
-        best = jnp.argmin(jnp.where(jnp.where(jnp.any(wolfe), wolfe, decrease), values, jnp.inf))
+        best = jnp.argmin(jnp.where(decrease, values, jnp.inf))
         accepted = jnp.any(decrease)
         x = jnp.where(accepted, x - sizes[best] * d, x)
-        value, grad = jnp.where(accepted, values[best], value), jnp.where(accepted, grads[best], grad)
+        value, grad = value_and_grad(x)
         last = jnp.clip(jnp.where(accepted, sizes[best], sizes[-1] * factors[-1]), 1e-12, 1.0)
         return (x, value, grad, state, last), None
 
@@ -396,7 +401,7 @@ def _solve_in_chunks(problem, batch_shape, lanes: int, shared, **static):
 
     With ``lanes = 1`` each problem is solved unbatched, with the zoom line search (about 1.2
     objective evaluations a step): a vmap, even of one lane, would take the parallel line search
-    (one evaluation per trial step), or with ``linesearch="zoom"`` turn its ``cond`` branches
+    (a value per trial step and a gradient), or with ``linesearch="zoom"`` turn its ``cond`` branches
     into selects that evaluate both sides.
     """
     size = int(np.prod(batch_shape))
@@ -441,8 +446,8 @@ def min_time_phase(path: GeometricPath, lim: Limits, eta=None, joint_path: Geome
     schedule : Schedule of the optimiser.
     lanes : problems solved side by side in one vmapped call; further chunks of ``lanes``
         follow one after another. A vmapped batch takes the parallel line search by default
-        (``schedule.linesearch``), which costs one objective evaluation per trial step (six by
-        default) against about 1.2 for a single problem's zoom search, so wide lanes pay off
+        (``schedule.linesearch``), which costs a value per trial step (four by default) and a
+        gradient against about 1.2 value-and-gradient evaluations for a single problem's zoom search, so wide lanes pay off
         only where the hardware runs them in parallel. Default: the whole batch on a GPU/TPU,
         1 on the CPU. Ignored when traced (then one ``vmap``).
 
