@@ -189,8 +189,7 @@ def _cell_samples(theta, s_f, degree: int, oversample: int):
     value, d1, d2, integral = (windows @ tab.T for tab in tables)
     h = 1.0 / n_cells
     cell_integral = h * integral[:, -1]
-    # a parallel prefix sum: XLA:GPU fails to compile jnp.cumsum's reduce_window here (see README)
-    before = jnp.concatenate([jnp.zeros(1, c.dtype), jax.lax.associative_scan(jnp.add, cell_integral)[:-1]])
+    before = jnp.concatenate([jnp.zeros(1, c.dtype), jnp.cumsum(cell_integral)[:-1]])
     scale = s_f / jnp.sum(cell_integral)
     return scale * (before[:, None] + h * integral), scale * value, scale * n_cells * d1, scale * n_cells**2 * d2
 
