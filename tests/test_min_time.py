@@ -10,7 +10,7 @@ import pytest
 import jax
 import jax.numpy as jnp
 
-from gdmp_jax.min_time import Schedule, limits, min_time_phase, phase_ratios
+from gdmp_jax.min_time import Schedule, _minimise, limits, min_time_phase, phase_ratios
 from gdmp_jax.path import fit_path
 from gdmp_jax.robot.panda import QDDOT_MAX, QDOT_MAX
 from gdmp_jax.sampling import spatial_sampling
@@ -93,6 +93,30 @@ def test_straight_lines_reach_the_s_curve_closed_form(jerk, linesearch):
     assert np.all(np.diff(np.asarray(out.s), axis=-1) >= 0)
     if jerk:
         np.testing.assert_allclose(np.asarray(out.sddot[:, [0, -1]]), 0.0, atol=1e-9)
+
+
+@pytest.mark.parametrize("linesearch", ["zoom", "parallel"])
+def test_line_searches_find_the_minimum_of_quadratics_and_rosenbrock(linesearch):
+    # the optimiser alone, vmapped over 200 random problems each, against their exact minimisers:
+    # 10-d quadratics with condition numbers up to 100 (60 steps) and the 2-d Rosenbrock
+    # function from starts in [-2, 2]^2 (200 steps). One term: the smooth maximum is the function.
+    rng = np.random.default_rng(0)
+    n, d = 200, 10
+    Q = np.linalg.qr(rng.normal(size=(n, d, d)))[0]
+    A = np.einsum("bij,bj,bkj->bik", Q, np.exp(rng.uniform(0, np.log(100), (n, d))), Q)
+    centre = rng.normal(size=(n, d))
+    minimise = lambda f, x, steps: _minimise(x, f, 1.0, steps, 20, linesearch, Schedule().trial_steps)  # noqa: E731
+
+    def quadratic(A, c, x):
+        return minimise(lambda x: (0.5 * (x - c) @ A @ (x - c))[None], x, 60)
+
+    def rosenbrock(x):
+        return minimise(lambda x: (100 * (x[1] - x[0] ** 2) ** 2 + (1 - x[0]) ** 2)[None], x, 200)
+
+    x = jax.jit(jax.vmap(quadratic))(A, centre, 3 * rng.normal(size=(n, d)))
+    np.testing.assert_allclose(x, centre, atol=1e-8)
+    x = jax.jit(jax.vmap(rosenbrock))(rng.uniform(-2, 2, (n, 2)))
+    np.testing.assert_allclose(x, 1.0, atol=1e-8)
 
 
 def test_curved_task_path_with_box_limits_matches_toppra():
