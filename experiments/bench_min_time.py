@@ -117,9 +117,12 @@ def main() -> None:
                        "T_f_mean": float(np.mean(T_batch)), "T_f_first": np.asarray(T_batch)[:16].tolist()}
     if ref is not None:
         k = min(args.sequential, batch)
+        toppra = lambda i: ref.toppra_min_time(  # noqa: E731
+            model.path.s_f, limits(joint_v=factors[i, 0] * QDOT_MAX, joint_a=factors[i, 1] * QDDOT_MAX),
+            joint_path=model.joints, n_grid=1000)
+        toppra(0)  # warm-up: the joint path's first evaluation on TOPP-RA's grid compiles
         start = time.perf_counter()
-        T_ref = [ref.toppra_min_time(model.path.s_f, limits(joint_v=factors[i, 0] * QDOT_MAX, joint_a=factors[i, 1] * QDDOT_MAX),
-                                     joint_path=model.joints, n_grid=1000) for i in range(k)]
+        T_ref = [toppra(i) for i in range(k)]
         seq = time.perf_counter() - start
         report["batch"]["toppra_1000_sequential_problems_per_s"] = k / seq
         report["batch"]["throughput_ratio"] = (batch / wall) / (k / seq)

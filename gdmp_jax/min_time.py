@@ -305,7 +305,7 @@ def _minimise(theta, required, eps, iterations: int, memory: int, linesearch: st
     slowest lane is done (up to ~17 zoom trials against a mean of 1.2): every step evaluates the
     value alone at ``trial_steps`` times the last accepted step size, all at once, takes the
     lowest among those meeting sufficient decrease (Armijo, c1 = 1e-4), or else stays put and
-    next time scales the trials down as far again, and then evaluates the gradient at the point
+    next time scales the trials by the smallest one squared, and then evaluates the gradient at the point
     it has. Where the L-BFGS direction is not a descent direction (a curvature pair with
     ``s . y < 0``, which no curvature condition rules out) it takes the negative gradient. No
     data-dependent loop remains, and a step costs ``len(trial_steps)`` values and one gradient,
@@ -329,6 +329,7 @@ def _minimise(theta, required, eps, iterations: int, memory: int, linesearch: st
 
     direction = optax.scale_by_lbfgs(memory_size=memory)
     factors = jnp.asarray(trial_steps, theta.dtype)
+    shrink = min(trial_steps) ** 2  # after a step without decrease the largest trial is below the smallest
 
     def parallel_step(carry, _):
         x, value, grad, state, last = carry
@@ -343,7 +344,7 @@ def _minimise(theta, required, eps, iterations: int, memory: int, linesearch: st
         accepted = jnp.any(decrease)
         x = jnp.where(accepted, x - sizes[best] * d, x)
         value, grad = value_and_grad(x)
-        last = jnp.clip(jnp.where(accepted, sizes[best], sizes[-1] * factors[-1]), 1e-12, 1.0)
+        last = jnp.clip(jnp.where(accepted, sizes[best], last * shrink), 1e-12, 1.0)
         return (x, value, grad, state, last), None
 
     init = (theta, value, grad, direction.init(theta), jnp.ones((), theta.dtype))
@@ -487,9 +488,9 @@ def min_time_phase(path: GeometricPath, lim: Limits, eta=None, joint_path: Geome
                          f"got {schedule.iterations}")
     if schedule.linesearch not in ("auto", "zoom", "parallel"):
         raise ValueError(f"schedule.linesearch must be 'auto', 'zoom' or 'parallel', got {schedule.linesearch!r}")
-    if not schedule.trial_steps or min(schedule.trial_steps) <= 0 or max(schedule.trial_steps) <= 1:
-        raise ValueError(f"schedule.trial_steps must be > 0 with one > 1 (the step size must be able to grow), "
-                         f"got {schedule.trial_steps}")
+    if not schedule.trial_steps or not 0 < min(schedule.trial_steps) < 1 < max(schedule.trial_steps):
+        raise ValueError(f"schedule.trial_steps must be > 0 with one > 1 and one < 1 (the step size must be able "
+                         f"to grow and to shrink), got {schedule.trial_steps}")
     schedule = schedule._replace(iterations=tuple(iterations), trial_steps=tuple(map(float, schedule.trial_steps)))
     if joint_path is None:
         lim = lim._replace(joint_v=jnp.ones(1), joint_a=jnp.ones(1))

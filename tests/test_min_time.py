@@ -212,3 +212,5 @@ def test_bad_problems(insertion_model):
         min_time_phase(path, limits(sdot=1.0), schedule=Schedule(linesearch="armijo"))
     with pytest.raises(ValueError, match="schedule.trial_steps must be"):
         min_time_phase(path, limits(sdot=1.0), schedule=Schedule(trial_steps=(1.0, 0.5)))
+    with pytest.raises(ValueError, match="schedule.trial_steps must be"):
+        min_time_phase(path, limits(sdot=1.0), schedule=Schedule(trial_steps=(2.0, 1.0)))
