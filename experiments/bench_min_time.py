@@ -1,7 +1,7 @@
 """Benchmark: the min-time phase (optax L-BFGS) against TOPP-RA and CasADi/IPOPT.
 
 Usage: python experiments/bench_min_time.py [--batch N] [--sequential 16] [--float32]
-       [--linesearch auto|zoom|parallel] [--memory 20]
+       [--linesearch auto|zoom|parallel] [--memory 10]
        [--iterations 40,40,60,100,100] [--trial-steps 4,2,1,0.25]
 
 Problems, on the embedded insertion demonstration with the Panda joint path q*(s):

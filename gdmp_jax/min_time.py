@@ -88,7 +88,8 @@ class Schedule(NamedTuple):
     error about 1e-9); the finishing step evaluates the path exactly. ``linesearch`` is
     ``"zoom"`` (optax's, about 1.2 trials a step), ``"parallel"`` (the values at ``trial_steps``
     times the last accepted step size at once, then one gradient; no ``while`` loop: for
-    vmapped batches, see :func:`_minimise`) or ``"auto"`` (parallel for a vmapped batch, zoom for a single problem).
+    vmapped batches, see :func:`_minimise`) or ``"auto"`` (parallel for a vmapped batch, zoom
+    for a single problem).
     """
 
     levels: int = 5
@@ -96,7 +97,7 @@ class Schedule(NamedTuple):
     iterations: int | tuple[int, ...] = (40, 40, 60, 100, 100)
     temperature_start: float = 3e-2
     temperature_end: float = 1e-4
-    memory: int = 20
+    memory: int = 10
     knots: int = 1024
     linesearch: str = "auto"
     trial_steps: tuple[float, ...] = (4.0, 2.0, 1.0, 0.25)
@@ -305,8 +306,8 @@ def _minimise(theta, required, eps, iterations: int, memory: int, linesearch: st
     slowest lane is done (up to ~17 zoom trials against a mean of 1.2): every step evaluates the
     value alone at ``trial_steps`` times the last accepted step size, all at once, takes the
     lowest among those meeting sufficient decrease (Armijo, c1 = 1e-4), or else stays put and
-    next time scales the trials by the smallest one squared, and then evaluates the gradient at the point
-    it has. Where the L-BFGS direction is not a descent direction (a curvature pair with
+    next time scales the trials by the smallest one squared, and then evaluates the gradient
+    at the point it has. Where the L-BFGS direction is not a descent direction (a curvature pair with
     ``s . y < 0``, which no curvature condition rules out) it takes the negative gradient. No
     data-dependent loop remains, and a step costs ``len(trial_steps)`` values and one gradient,
     not a gradient per trial: on the GPU the strong Wolfe test on every trial's gradient gave
@@ -329,7 +330,7 @@ def _minimise(theta, required, eps, iterations: int, memory: int, linesearch: st
 
     direction = optax.scale_by_lbfgs(memory_size=memory)
     factors = jnp.asarray(trial_steps, theta.dtype)
-    shrink = min(trial_steps) ** 2  # after a step without decrease the largest trial is below the smallest
+    shrink = min(trial_steps) ** 2
 
     def parallel_step(carry, _):
         x, value, grad, state, last = carry
@@ -401,8 +402,8 @@ def _solve_in_chunks(problem, batch_shape, lanes: int, shared, **static):
 
     With ``lanes = 1`` each problem is solved unbatched, with the zoom line search (about 1.2
     objective evaluations a step): a vmap, even of one lane, would take the parallel line search
-    (a value per trial step and a gradient), or with ``linesearch="zoom"`` turn its ``cond`` branches
-    into selects that evaluate both sides.
+    (a value per trial step and a gradient), or with ``linesearch="zoom"`` turn its ``cond``
+    branches into selects that evaluate both sides.
     """
     size = int(np.prod(batch_shape))
     flatten = lambda x: x.reshape((size,) + x.shape[len(batch_shape):])  # noqa: E731
@@ -447,8 +448,8 @@ def min_time_phase(path: GeometricPath, lim: Limits, eta=None, joint_path: Geome
     lanes : problems solved side by side in one vmapped call; further chunks of ``lanes``
         follow one after another. A vmapped batch takes the parallel line search by default
         (``schedule.linesearch``), which costs a value per trial step (four by default) and a
-        gradient against about 1.2 value-and-gradient evaluations for a single problem's zoom search, so wide lanes pay off
-        only where the hardware runs them in parallel. Default: the whole batch on a GPU/TPU,
+        gradient against about 1.2 value-and-gradient evaluations for a single problem's zoom
+        search, so wide lanes pay off only where the hardware runs them in parallel. Default: the whole batch on a GPU/TPU,
         1 on the CPU. Ignored when traced (then one ``vmap``).
 
     Returns
