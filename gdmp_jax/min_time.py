@@ -307,11 +307,11 @@ def _minimise(theta, required, eps, iterations: int, memory: int, linesearch: st
     value alone at ``trial_steps`` times the last accepted step size, all at once, takes the
     lowest among those meeting sufficient decrease (Armijo, c1 = 1e-4), or else stays put and
     next time scales the trials by the smallest one squared, and then evaluates the gradient
-    at the point it has. Where the L-BFGS direction is not a descent direction (a curvature pair with
-    ``s . y < 0``, which no curvature condition rules out) it takes the negative gradient. No
-    data-dependent loop remains, and a step costs ``len(trial_steps)`` values and one gradient,
-    not a gradient per trial: on the GPU the strong Wolfe test on every trial's gradient gave
-    the same T_f at twice the time (README).
+    at the point it has. Where the L-BFGS direction is not a descent direction (a curvature
+    pair with ``s . y < 0``, which no curvature condition rules out) it takes the negative
+    gradient. No data-dependent loop remains, and a step costs ``len(trial_steps)`` values and
+    one gradient, not a gradient per trial: on the GPU the strong Wolfe test on every trial's
+    gradient gave the same T_f at twice the time (README).
     """
     objective = lambda x: eps * jax.nn.logsumexp(required(x) / eps)  # noqa: E731
     value_and_grad = jax.value_and_grad(objective)
@@ -449,8 +449,8 @@ def min_time_phase(path: GeometricPath, lim: Limits, eta=None, joint_path: Geome
         follow one after another. A vmapped batch takes the parallel line search by default
         (``schedule.linesearch``), which costs a value per trial step (four by default) and a
         gradient against about 1.2 value-and-gradient evaluations for a single problem's zoom
-        search, so wide lanes pay off only where the hardware runs them in parallel. Default: the whole batch on a GPU/TPU,
-        1 on the CPU. Ignored when traced (then one ``vmap``).
+        search, so wide lanes pay off only where the hardware runs them in parallel. Default:
+        the whole batch on a GPU/TPU, 1 on the CPU. Ignored when traced (then one ``vmap``).
 
     Returns
     -------
