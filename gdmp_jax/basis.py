@@ -19,7 +19,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-__all__ = ["RBFBasis", "authors_basis", "basis_functions", "gaussian_derivatives", "quotient_derivatives"]
+__all__ = ["RBFBasis", "authors_basis", "uniform_basis", "basis_functions", "gaussian_derivatives", "quotient_derivatives"]
 
 
 class RBFBasis(NamedTuple):
@@ -46,6 +46,19 @@ def authors_basis(s_f, n_basis: int = 22) -> RBFBasis:
     widths = 0.5 * (1.3 * gaps) ** 2
     widths = jnp.concatenate([widths, widths[..., -1:]], axis=-1)
     return RBFBasis(centres=centres, widths=widths)
+
+
+def uniform_basis(s_f, n_basis: int = 30, width_scale: float = 1.5) -> RBFBasis:
+    """Centres ``linspace(0, s_f, N)`` and variances ``h = 0.5 (width_scale gap)^2``.
+
+    The kernels of the reversible DMP (Sidiropoulos & Doulgeri 2021, facts.md §4: 30 kernels,
+    width scale 1.5), written in the variance form of this module as the authors' basis is.
+    """
+    s_f = jnp.asarray(s_f)
+    unit = jnp.linspace(0.0, 1.0, n_basis, dtype=s_f.dtype if jnp.issubdtype(s_f.dtype, jnp.floating) else None)
+    centres = unit * s_f[..., None]
+    gap = s_f[..., None] / (n_basis - 1)
+    return RBFBasis(centres=centres, widths=jnp.broadcast_to(0.5 * (width_scale * gap) ** 2, centres.shape))
 
 
 def gaussian_derivatives(basis: RBFBasis, s, order: int = 0) -> tuple[jax.Array, ...]:

@@ -59,10 +59,10 @@ class FitQuality(NamedTuple):
     speed_max: jax.Array
 
 
-def _fit_single(s, y, mask, count, n_basis):
+def _fit_single(s, y, mask, count, n_basis, make_basis):
     last = count - 1
     s_f = s[last]
-    basis = authors_basis(s_f, n_basis)
+    basis = make_basis(s_f, n_basis)
     (phi,) = basis_functions(basis, s)
     weight = mask.astype(y.dtype)[:, None]
     gram = 2.0 * phi.T @ (weight * phi)
@@ -76,13 +76,15 @@ def _fit_single(s, y, mask, count, n_basis):
     return GeometricPath(weights=solution[:n], basis=basis, s_f=s_f, start=y[0], goal=y[last])
 
 
-def fit_path(samples: SpatialSamples, n_basis: int = 22) -> GeometricPath:
+def fit_path(samples: SpatialSamples, n_basis: int = 22, make_basis=authors_basis) -> GeometricPath:
     """Fit ``y*(s)`` to spatial samples by endpoint-constrained least squares (eq. 10-11).
 
     Parameters
     ----------
-    samples : SpatialSamples with fields ``(..., capacity[, d])``.
+    samples : SpatialSamples with fields ``(..., capacity[, d])`` (any increasing ``s``: the
+        RDMP fits the same way over normalised time).
     n_basis : number of normalised Gaussian RBFs, N >= 2 (the authors use 22).
+    make_basis : ``(s_f, n_basis) -> RBFBasis``; default the authors' centres and widths.
 
     Returns
     -------
@@ -95,7 +97,7 @@ def fit_path(samples: SpatialSamples, n_basis: int = 22) -> GeometricPath:
         if np.any(counts < 2):
             raise ValueError(f"samples must hold at least 2 valid entries, got count {counts.min()}")
     mask = valid_mask(samples)
-    fit = over_leading(lambda s, y, m, c: _fit_single(s, y, m, c, int(n_basis)), jnp.ndim(samples.count))
+    fit = over_leading(lambda s, y, m, c: _fit_single(s, y, m, c, int(n_basis), make_basis), jnp.ndim(samples.count))
     return fit(samples.s, samples.y, mask, samples.count)
 
 

@@ -1,0 +1,113 @@
+"""Movement primitives behind one interface, and a registry of them by name.
+
+======== ==================================================== ========================
+name     primitive                                            own clock
+======== ==================================================== ========================
+gdmp     arc-length path of spatial sampling (this paper)     demonstration's gamma(t)
+dmp      classical DMP (Ijspeert et al. 2013)                 canonical system
+tcdmp    temporally coupled DMP (Dahlin & Karayiannidis 2021) tau' law under limits
+ssdmp    speed-scaled DMP                                     speed factor nu
+rdmp     reversible DMP (Sidiropoulos & Doulgeri 2021)        x = t / T
+dmp_p    DMP*_p: RDMP weights from a QP (Sidiropoulos 2023)   x = t / T
+aldmp    arc-length DMP (Gaspar et al. 2018)                  demonstration's lambda(t)
+======== ==================================================== ========================
+
+Example::
+
+    from gdmp_jax import primitives as P
+    prim = P.get("rdmp")
+    params = prim.fit(demo.t, demo.y)
+    traj = P.reproduce(prim, params, goal=params.path.goal + 0.05)
+
+See :mod:`gdmp_jax.primitives._base` for the contracts and the transformation system.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from gdmp_jax.primitives._base import (
+    LawInputs,
+    PhaseState,
+    Primitive,
+    Reference,
+    Task,
+    TimingLaw,
+    Trajectory,
+    acceleration,
+    phase_state,
+    rollout,
+)
+from gdmp_jax.primitives.aldmp import aldmp_primitive
+from gdmp_jax.primitives.classical import classical_primitives
+from gdmp_jax.primitives.dmp_p import dmp_p_primitive
+from gdmp_jax.primitives.gdmp import gdmp_primitive
+from gdmp_jax.primitives.rdmp import rdmp_primitive
+from gdmp_jax.primitives.timing import tabulated
+
+__all__ = [
+    "LawInputs",
+    "PhaseState",
+    "Primitive",
+    "Reference",
+    "Task",
+    "TimingLaw",
+    "Trajectory",
+    "acceleration",
+    "phase_state",
+    "rollout",
+    "REGISTRY",
+    "NAMES",
+    "get",
+    "reproduce",
+]
+
+REGISTRY: dict[str, Primitive] = {
+    p.name: p for p in (gdmp_primitive(), *classical_primitives(), rdmp_primitive(), dmp_p_primitive(), aldmp_primitive())
+}
+#: Registered names, in the order of the table above.
+NAMES = tuple(REGISTRY)
+
+
+def get(name: str) -> Primitive:
+    """The registered primitive ``name``; ``ValueError`` listing the known names otherwise."""
+    if name not in REGISTRY:
+        raise ValueError(f"unknown method {name!r}: choose one of {', '.join(NAMES)}")
+    return REGISTRY[name]
+
+
+def _backwards(law: TimingLaw, n_points: int) -> TimingLaw:
+    """A tabulated clock played from its end to its start (the phase rate negated)."""
+    table = jax.vmap(law.phase)(jnp.arange(n_points)[::-1])
+    return tabulated(table.x, -table.xdot, table.xddot)
+
+
+def reproduce(primitive: Primitive, params, start=None, goal=None, *, dt: float = 1e-3, duration=None,
+              settle: float = 0.0, backwards: bool = False, method: str = "rk4") -> Trajectory:
+    """Roll ``primitive`` out under its own clock (see the registry table), time-scaled to ``duration``.
+
+    Parameters
+    ----------
+    primitive, params : a registered primitive and its fitted parameters.
+    start, goal : (d,) new start and goal (default the demonstrated ones).
+    dt : step [s]. duration : the motion's duration [s] (default as demonstrated).
+    settle : extra seconds at the end, the phase at rest (lets the classical DMP converge).
+    backwards : play the motion from the goal back to the start.
+
+    Raises
+    ------
+    ValueError
+        ``backwards`` for a primitive that cannot be reversed (its phase is a canonical system).
+    """
+    if backwards and not primitive.reversible:
+        raise ValueError(f"{primitive.name} cannot be reversed: its phase is a canonical system that only decays")
+    demo = primitive.demonstrated(params)
+    task = Task(start=demo.start if start is None else jnp.asarray(start, demo.start.dtype),
+                goal=demo.goal if goal is None else jnp.asarray(goal, demo.goal.dtype))
+    law, n_points = primitive.clock(params, task, dt, duration, settle)
+    if backwards:
+        law = _backwards(law, n_points)
+        return rollout(primitive, params, law, n_points, dt, task, method=method,
+                       initial=primitive.reference(params, law.phase(law.init()), task).y)
+    return rollout(primitive, params, law, n_points, dt, task, method=method)

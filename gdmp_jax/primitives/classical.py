@@ -1,0 +1,191 @@
+"""The classical DMP (Ijspeert et al. 2013) and the two variants that share its forcing term:
+TCDMP (a time-varying ``tau``) and SSDMP (a speed factor ``nu``).
+
+Eq. (1)-(8) of the paper, per axis::
+
+    tau z' = alpha (beta (g - y) - z) + f(x),   tau y' = z,   tau x' = -alpha_x x
+    f(x) = sum_i psi_i(x) w_i / sum_i psi_i(x) * x (g - y0),   psi_i = exp(-h_i (x - c_i)^2)
+
+The weights come from locally weighted regression (eq. 7) on the targets
+``f_t = tau^2 y_d'' - alpha (beta (g_d - y_d) - tau y_d')`` (eq. 8) with ``s_t = x_t (g_d - y0_d)``:
+``w_i = (s^T Gamma_i f_t) / (s^T Gamma_i s)``. The demonstration is resampled on a uniform grid
+and low-pass filtered (a Gaussian of ``smoothing`` seconds) before it is differentiated twice:
+the raw second difference of a kinesthetic recording is tremor. The centres are
+``c_i = exp(-alpha_x linspace(0, 1, N))`` (equally spaced in time), ``h_i = 1 / (c_{i+1} - c_i)^2``.
+
+An axis on which the demonstration ends where it starts (``|g_d - y0_d| <= tol``) would make
+``s_t = 0``: there the forcing term is not scaled (``s_t = x_t``), on learning and reproducing.
+
+The three primitives differ only in their clock (:mod:`gdmp_jax.primitives.timing`): the
+canonical system, the temporal coupling law, the speed factor. None can run backwards: their
+phase is a decaying canonical variable.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from gdmp_jax import _validation
+from gdmp_jax.primitives._base import PhaseState, Primitive, Reference, Task
+from gdmp_jax.primitives.timing import canonical, speed_scaled, temporal_coupling
+
+__all__ = ["DMPParams", "fit_dmp", "forcing", "dmp_reference", "smoothed_demo", "classical_primitives"]
+
+_DEGENERATE = 1e-9
+
+
+class DMPParams(NamedTuple):
+    """A classical DMP learned from one demonstration.
+
+    Attributes
+    ----------
+    weights : (N, d) forcing-term weights. centres, widths : (N,) ``c_i`` and ``h_i`` in ``x``.
+    start, goal : (d,) demonstrated ``y0_d`` and ``g_d``. tau : demonstrated duration [s].
+    alpha, beta, alpha_x : scalar gains (defaults 25, alpha / 4, 4).
+    """
+
+    weights: jax.Array
+    centres: jax.Array
+    widths: jax.Array
+    start: jax.Array
+    goal: jax.Array
+    tau: jax.Array
+    alpha: jax.Array
+    beta: jax.Array
+    alpha_x: jax.Array
+
+
+def smoothed_demo(t, y, smoothing: float = 0.02):
+    """Resample ``(t, y)`` on a uniform grid (the median step) and filter it with a Gaussian.
+
+    Returns
+    -------
+    t (n,), y, ydot, yddot (n, d): the derivatives by central differences of the filtered signal.
+    The ends are padded with the end values, so a demonstration at rest stays at rest.
+    """
+    t = _validation.as_finite("t", t, ndim=1)
+    y = _validation.as_finite("y", y, ndim=2)
+    if len(t) != len(y) or len(t) < 4:
+        raise ValueError(f"t and y must have the same length >= 4, got {len(t)} and {len(y)}")
+    if np.any(np.diff(t) <= 0):
+        raise ValueError("t must be strictly increasing")
+    dt = float(np.median(np.diff(t)))
+    grid = t[0] + dt * np.arange(int(math.floor((t[-1] - t[0]) / dt + 1e-9)) + 1)
+    y = np.column_stack([np.interp(grid, t, col) for col in y.T])
+    if smoothing > 0:
+        radius = max(1, int(math.ceil(4 * smoothing / dt)))
+        x = np.arange(-radius, radius + 1) * dt
+        kernel = np.exp(-0.5 * (x / smoothing) ** 2)
+        kernel /= kernel.sum()
+        padded = np.concatenate([np.repeat(y[:1], radius, 0), y, np.repeat(y[-1:], radius, 0)])
+        y = np.column_stack([np.convolve(col, kernel, mode="valid") for col in padded.T])
+    ydot = np.gradient(y, dt, axis=0)
+    return grid, y, ydot, np.gradient(ydot, dt, axis=0)
+
+
+def _scale(start, goal, demo_start, demo_goal):
+    """``g - y0`` per axis, or 1 on an axis where the demonstration does not move."""
+    degenerate = jnp.abs(demo_goal - demo_start) <= _DEGENERATE
+    return jnp.where(degenerate, 1.0, goal - start)
+
+
+def _kernels(params_like, x):
+    psi = jnp.exp(-params_like.widths * (jnp.asarray(x)[..., None] - params_like.centres) ** 2)
+    return psi / jnp.maximum(jnp.sum(psi, axis=-1, keepdims=True), 1e-300)
+
+
+def fit_dmp(t, y, n_basis: int = 50, alpha: float = 25.0, beta: float | None = None, alpha_x: float = 4.0,
+            smoothing: float = 0.02) -> DMPParams:
+    """Learn a classical DMP by LWR (eq. 7-8) from a time-sampled demonstration.
+
+    Parameters
+    ----------
+    t : (N,) increasing times [s]. y : (N, d) positions [m].
+    n_basis : kernels (>= 2). alpha, beta, alpha_x : gains (beta default alpha / 4).
+    smoothing : Gaussian filter of the demonstration before differentiation [s] (0: none).
+    """
+    if int(n_basis) != n_basis or n_basis < 2:
+        raise ValueError(f"n_basis must be an integer >= 2, got {n_basis}")
+    beta = alpha / 4.0 if beta is None else beta
+    for name, value in (("alpha", alpha), ("beta", beta), ("alpha_x", alpha_x)):
+        _validation.positive(name, value)
+    grid, yd, ydot, yddot = smoothed_demo(t, y, smoothing)
+    tau = grid[-1] - grid[0]
+    x = np.exp(-alpha_x * (grid - grid[0]) / tau)
+    start, goal = yd[0], yd[-1]
+    targets = tau**2 * yddot - alpha * (beta * (goal - yd) - tau * ydot)
+    scale = np.where(np.abs(goal - start) <= _DEGENERATE, 1.0, goal - start)
+    s_t = x[:, None] * scale
+    centres = np.exp(-alpha_x * np.linspace(0.0, 1.0, int(n_basis)))
+    gaps = np.abs(np.diff(centres))
+    widths = 1.0 / np.concatenate([gaps, gaps[-1:]]) ** 2
+    psi = np.exp(-widths * (x[:, None] - centres) ** 2)  # (n, N)
+    weights = (psi.T @ (s_t * targets)) / np.maximum(psi.T @ (s_t**2), 1e-300)
+    return DMPParams(*(jnp.asarray(np.asarray(v, dtype=float)) for v in
+                       (weights, centres, widths, start, goal, tau, alpha, beta, alpha_x)))
+
+
+def forcing(params: DMPParams, x, task: Task):
+    """``f(x) = sum psi_i w_i / sum psi_i * x (g - y0)`` (eq. 5) for the task's start and goal, (d,)."""
+    phi = _kernels(params, x)
+    return (phi @ params.weights) * x * _scale(task.start, task.goal, params.start, params.goal)
+
+
+def dmp_reference(params: DMPParams, phase: PhaseState, task: Task) -> Reference:
+    """Eq. (1)-(2) in the form (31): ``y_ref = g``, ``y_ref'' = f / tau^2``, ``K = a b / tau^2``,
+    ``D = a / tau + tau' / tau`` (the last term from a time-varying ``tau``, TCDMP and SSDMP)."""
+    f = forcing(params, phase.x, task)
+    zero = jnp.zeros_like(f)
+    tau = phase.tau
+    return Reference(
+        y=jnp.broadcast_to(task.goal, f.shape), ydot=zero, yddot=f / tau**2,
+        stiffness=jnp.broadcast_to(params.alpha * params.beta / tau**2, f.shape),
+        damping=jnp.broadcast_to(params.alpha / tau + phase.tau_dot / tau, f.shape),
+        tangent=zero,
+    )
+
+
+def _check_task(params, task):
+    if _validation.is_concrete(task):
+        _validation.as_finite("start", task.start)
+        _validation.as_finite("goal", task.goal)
+
+
+def classical_primitives() -> tuple[Primitive, ...]:
+    """The registry entries ``dmp``, ``tcdmp`` and ``ssdmp``.
+
+    Their clocks, over ``duration`` (default the demonstrated one) plus ``settle`` seconds:
+    ``dmp`` the canonical system with ``tau = duration``; ``tcdmp`` the temporal coupling law
+    with ``tau_nom = duration`` and no limits (so it equals ``dmp``; pass limits through
+    :func:`~gdmp_jax.primitives.timing.temporal_coupling`); ``ssdmp`` the speed factor at
+    ``nu = 1``.
+    """
+
+    def n_points(duration, settle, dt):
+        return int(math.ceil((duration + settle) / dt - 1e-9)) + 1
+
+    def make(name, law):
+        def clock(params, task, dt, duration=None, settle: float = 0.0):
+            duration = float(params.tau) if duration is None else float(_validation.positive("duration", duration))
+            return law(params, task, duration), n_points(duration, settle, dt)
+
+        return Primitive(
+            name=name,
+            fit=fit_dmp,
+            reference=dmp_reference,
+            clock=clock,
+            demonstrated=lambda params: Task(start=params.start, goal=params.goal),
+            check_task=_check_task,
+            reversible=False,
+        )
+
+    return (
+        make("dmp", lambda p, task, T: canonical(T, p.alpha_x)),
+        make("tcdmp", lambda p, task, T: temporal_coupling(p, task, T)),
+        make("ssdmp", lambda p, task, T: speed_scaled(T, p.alpha_x)),
+    )

@@ -1,0 +1,101 @@
+"""The GDMP as a primitive: the arc-length path of spatial sampling (Alg. 1, eq. 10-16).
+
+The reference is the scaled path ``y_ref(s) = g + E (y*(s) - g_r)`` with ``y_ref' = E y*' s'``
+and ``y_ref'' = E (y*'' s'^2 + y*' s'')`` (eq. 12, 14); the transformation system has
+``K = A B`` and ``D = A`` (eq. 15, 28). Its own clock is the demonstration's smoothed timing law
+``gamma(t)`` (:func:`gdmp_jax.phase.original_phase`); any other timing law drives it too.
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax.numpy as jnp
+
+from gdmp_jax.dmp import Gains, default_gains, scaling
+from gdmp_jax.path import GeometricPath, evaluate
+from gdmp_jax.primitives._base import PhaseState, Primitive, Reference, Task
+from gdmp_jax.primitives.timing import tabulated
+
+__all__ = ["path_reference", "path_task", "check_path_task", "stretched_law", "gdmp_primitive"]
+
+
+def path_reference(path: GeometricPath, phase: PhaseState, task: Task, stiffness, damping) -> Reference:
+    """The scaled path at ``phase`` (eq. 9, 12, 14): shared by every path-based primitive.
+
+    ``E = (g - y0) / (g_r - y0_r)`` per axis (:func:`gdmp_jax.dmp.scaling`); the RDMP's ``K_s``
+    is the same matrix.
+    """
+    eta = scaling(path, task.start, task.goal)
+    y, dy, ddy = evaluate(path, phase.x, order=2)
+    tangent = eta * dy
+    return Reference(
+        y=task.goal + eta * (y - path.goal),
+        ydot=tangent * phase.xdot,
+        yddot=eta * (ddy * phase.xdot**2 + dy * phase.xddot),
+        stiffness=jnp.broadcast_to(stiffness, y.shape),
+        damping=jnp.broadcast_to(damping, y.shape),
+        tangent=tangent,
+    )
+
+
+def path_task(path: GeometricPath) -> Task:
+    """The demonstrated start and goal of a path."""
+    return Task(start=path.start, goal=path.goal)
+
+
+def check_path_task(path: GeometricPath, task: Task) -> None:
+    """Host-side check that ``eta`` is defined (raises ``ValueError``; skipped under ``jit``)."""
+    scaling(path, task.start, task.goal)
+
+
+def stretched_law(t_demo, x_demo, duration_demo, dt, duration=None, settle: float = 0.0, dtype=None):
+    """A tabulated law from a phase known at times ``t_demo``, time-scaled to ``duration``.
+
+    Parameters
+    ----------
+    t_demo, x_demo : (n,) the phase on a uniform grid of step ``t_demo[1] - t_demo[0]``.
+    duration_demo : the demonstrated duration; ``duration`` the wanted one (default the same).
+    settle : extra seconds at the final phase, at rest.
+
+    Returns
+    -------
+    (TimingLaw, n_points).
+    """
+    factor = 1.0 if duration is None else float(duration) / float(duration_demo)
+    length = float(t_demo[-1] - t_demo[0]) * factor + settle
+    n_points = int(math.ceil(length / dt - 1e-9)) + 1
+    t = jnp.arange(n_points, dtype=dtype) * dt
+    source = (jnp.asarray(t_demo) - t_demo[0]) * factor
+    x = jnp.interp(t, source, jnp.asarray(x_demo, dtype))
+    xdot = jnp.gradient(x, dt)
+    return tabulated(x, xdot, jnp.gradient(xdot, dt)), n_points
+
+
+def gdmp_primitive(gains: Gains | None = None) -> Primitive:
+    """The GDMP primitive with transformation gains ``gains`` (default alpha = 40, beta = 10)."""
+    from gdmp_jax.io import fit_model
+    from gdmp_jax.phase import original_phase
+
+    gains = default_gains(3) if gains is None else gains
+
+    def reference(model, phase, task):
+        return path_reference(model.path, phase, task, gains.alpha * gains.beta, gains.alpha)
+
+    def clock(model, task, dt, duration=None, settle: float = 0.0):
+        phase = original_phase(model.samples, dt=dt)
+        if duration is None and settle == 0.0:
+            return tabulated(phase.s, phase.sdot, phase.sddot), int(phase.t.shape[0])
+        span = float(phase.t[-1] - phase.t[0])
+        law, n = stretched_law(phase.t, phase.s, span, dt, duration, settle, dtype=phase.s.dtype)
+        return law, n
+
+    return Primitive(
+        name="gdmp",
+        fit=lambda t, y, delta=0.006, n_basis=22, append_last=False: fit_model(t, y, delta, n_basis, append_last),
+        reference=reference,
+        clock=clock,
+        demonstrated=lambda model: path_task(model.path),
+        check_task=lambda model, task: check_path_task(model.path, task),
+        reversible=True,
+    )
