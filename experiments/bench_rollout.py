@@ -20,7 +20,7 @@ import numpy as np
 from _common import best_time, write_json
 
 from gdmp_jax.demos import make_demo
-from gdmp_jax.dmp import _drive, default_gains, rollout, scaling
+from gdmp_jax.dmp import default_gains, reference, rollout, scaling
 from gdmp_jax.io import fit_model
 from gdmp_jax.phase import Phase
 from gdmp_jax.sharding import shard_batch
@@ -39,11 +39,16 @@ def batch_inputs(path, batch: int, duration: float, dt: float = 1e-3):
 
 
 def numpy_rollout(path, phase, goal, gains, method="rk4"):
-    """Eq. (15) in a NumPy loop (RK4 or semi-implicit Euler), with the drive ``A B g + E f*(s)``."""
+    """Eq. (15) in a NumPy loop (RK4 or semi-implicit Euler), with the drive ``y_ref'' + A y_ref' + A B y_ref``."""
     eta = scaling(path, path.start, goal)
-    drive = np.asarray(_drive(path, phase.s, phase.sdot, phase.sddot, eta, goal, gains))
-    mid = np.asarray(_drive(path, *(0.5 * (x[1:] + x[:-1]) for x in (phase.s, phase.sdot, phase.sddot)), eta, goal, gains))
     a, ab = np.asarray(gains.alpha), np.asarray(gains.alpha * gains.beta)
+
+    def driving(s, sdot, sddot):
+        y_ref, ydot_ref, yddot_ref, _ = (np.asarray(v) for v in reference(path, s, sdot, sddot, eta, goal))
+        return yddot_ref + a * ydot_ref + ab * y_ref
+
+    drive = driving(phase.s, phase.sdot, phase.sddot)
+    mid = driving(*(0.5 * (x[1:] + x[:-1]) for x in (phase.s, phase.sdot, phase.sddot)))
     dt = float(phase.t[1] - phase.t[0])
     y, v = np.asarray(path.start, dtype=float).copy(), np.zeros(3)
     acc = lambda y_, v_, u_: u_ - a * v_ - ab * y_  # noqa: E731

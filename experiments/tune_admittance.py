@@ -44,13 +44,13 @@ def main() -> None:
     values, best = grid_search(objective, m_grid, b_grid, progress=True)
     grid_s = time.perf_counter() - start
     paper = float(objective(jnp.log(jnp.array([2.0, 17.0]))))
-    pm_tuned = np.asarray(margins(tuned.m, tuned.b, batch.t0, batch.k_h, batch.b_h).phase_margin)
+    pm_tuned = np.asarray(margins(tuned.m, tuned.b, batch.robot.t0, batch.human.k_h, batch.human.b_h).phase_margin)
     step_m, step_b = m_grid[1] - m_grid[0], b_grid[1] - b_grid[0]
 
     fig, axes = plt.subplots(1, 2, figsize=(12, 5))
     mesh = axes[0].pcolormesh(m_grid, b_grid, values.T, shading="auto")
     fig.colorbar(mesh, ax=axes[0], label="J(m, b)")
-    pm_min = np.min(np.asarray(margins(m_grid[:, None, None], b_grid[None, :, None], batch.t0, batch.k_h, batch.b_h).phase_margin), axis=-1)
+    pm_min = np.min(np.asarray(margins(m_grid[:, None, None], b_grid[None, :, None], batch.robot.t0, batch.human.k_h, batch.human.b_h).phase_margin), axis=-1)
     mesh = axes[1].pcolormesh(m_grid, b_grid, pm_min.T, shading="auto", cmap="magma")
     fig.colorbar(mesh, ax=axes[1], label="min PM over the batch [deg]")
     for ax in axes:

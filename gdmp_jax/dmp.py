@@ -11,10 +11,8 @@ Per axis, with ``A = diag(alpha)``, ``B = diag(beta)`` and ``E = diag(eta)``::
 ``e = y - y_ref`` (eq. 31): without coupling and force the output is exactly the scaled path,
 up to the integration error.
 
-The scaling ``eta`` of eq. (9) is per axis. An axis whose demonstration does not move from
-start to goal (``|g_r - y_r(0)| <= tol``) cannot be scaled: if the new start and goal are also
-equal on that axis, ``eta = 1`` there (the path keeps its shape, shifted); if they differ,
-:func:`scaling` raises ``ValueError`` (under ``jit`` the fallback ``eta = 1`` is used).
+The scaling ``eta`` of eq. (9) is per axis (:mod:`gdmp_jax.scaling`). :func:`rollout` is the
+generic rollout of :mod:`gdmp_jax.primitives` with the GDMP primitive and a tabulated phase.
 """
 
 from __future__ import annotations
@@ -23,12 +21,15 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
-from gdmp_jax import _validation
 from gdmp_jax.hermite import HermiteTable, hermite_table
 from gdmp_jax.path import GeometricPath, evaluate
 from gdmp_jax.phase import Phase
+from gdmp_jax.primitives import rollout as primitive_rollout
+from gdmp_jax.primitives.gdmp import path_primitive
+from gdmp_jax.primitives.timing import tabulated
+from gdmp_jax.primitives._base import Task, Trajectory
+from gdmp_jax.scaling import Gains, default_gains, scaling
 
 __all__ = [
     "Gains",
@@ -42,21 +43,6 @@ __all__ = [
     "obstacle_acceleration",
     "rollout",
 ]
-
-
-class Gains(NamedTuple):
-    """Per-axis gains ``alpha`` and ``beta`` of the transformation system, shape ``(d,)``."""
-
-    alpha: jax.Array
-    beta: jax.Array
-
-
-def default_gains(d: int = 3, alpha: float = 40.0, beta: float | None = None) -> Gains:
-    """Critically damped gains: ``alpha = 40``, ``beta = alpha / 4`` on every axis."""
-    beta = alpha / 4.0 if beta is None else beta
-    if alpha <= 0 or beta <= 0:
-        raise ValueError(f"alpha and beta must be > 0, got alpha={alpha}, beta={beta}")
-    return Gains(alpha=jnp.full(d, float(alpha)), beta=jnp.full(d, float(beta)))
 
 
 class SphereObstacles(NamedTuple):
@@ -73,42 +59,6 @@ class SphereObstacles(NamedTuple):
     radii: jax.Array
     gain: jax.Array
     influence: jax.Array
-
-
-class Trajectory(NamedTuple):
-    """Output of :func:`rollout`: ``t (n,)``, ``y, ydot, yddot (n, d)``."""
-
-    t: jax.Array
-    y: jax.Array
-    ydot: jax.Array
-    yddot: jax.Array
-
-
-def scaling(path: GeometricPath, start, goal, tol: float = 1e-9) -> jax.Array:
-    """Per-axis scaling ``eta = (g - y(0)) / (g_r - y_r(0))`` of eq. (9).
-
-    Parameters
-    ----------
-    path : GeometricPath. start, goal : (..., d) new start ``y(s(0))`` and goal ``g``.
-    tol : an axis with ``|g_r - y_r(0)| <= tol`` is degenerate (see the module docstring).
-
-    Returns
-    -------
-    eta : (..., d).
-    """
-    if _validation.is_concrete(path.start, path.goal, start, goal):
-        wanted_np = _validation.as_finite("goal", goal) - _validation.as_finite("start", start)
-        bad = (np.abs(np.asarray(path.goal) - np.asarray(path.start)) <= tol) & (np.abs(wanted_np) > tol)
-        if np.any(bad):
-            index = tuple(np.argwhere(bad)[0])
-            raise ValueError(
-                f"goal - start = {wanted_np[index]:g} on axis {index[-1]}, "
-                f"but the demonstration has g_r = y_r(0) there: the scaling eta (eq. 9) is undefined"
-            )
-    demo = path.goal - path.start
-    wanted = jnp.asarray(goal) - jnp.asarray(start)
-    degenerate = jnp.abs(demo) <= tol
-    return jnp.where(degenerate, 1.0, wanted / jnp.where(degenerate, 1.0, demo))
 
 
 def scaled_path(path: GeometricPath, s, eta, goal, order: int = 2) -> tuple[jax.Array, ...]:
@@ -177,19 +127,6 @@ def obstacle_acceleration(obstacles: SphereObstacles | None, y) -> jax.Array:
     return jnp.sum(magnitude[:, None] * direction, axis=0)
 
 
-def _drive(path, s, sdot, sddot, eta, goal, gains):
-    """The part of the right-hand side of (15) that depends on time only: ``A B g + E f*(s)``."""
-    y, dy, ddy = evaluate(path, s, order=2)
-    sdot, sddot = sdot[..., None], sddot[..., None]
-    a, ab = gains.alpha, gains.alpha * gains.beta
-    forcing = ddy * sdot**2 + dy * sddot + a * dy * sdot + ab * (y - path.goal)
-    return ab * goal + eta * forcing
-
-
-def _midpoint(x):
-    return 0.5 * (x[1:] + x[:-1])
-
-
 def rollout(
     path: GeometricPath,
     phase: Phase,
@@ -205,8 +142,9 @@ def rollout(
 ) -> Trajectory:
     """Integrate the transformation system (15)/(28) along a given phase, as one ``lax.scan``.
 
-    The forcing term is evaluated inside the scan, step by step, so memory is
-    O(n_steps * d) for the trajectory (O(d) with ``final_only``), never O(n_steps * n_basis).
+    :func:`gdmp_jax.primitives.rollout` with the GDMP primitive of ``path`` and the phase as a
+    tabulated timing law. The forcing term is evaluated inside the scan, step by step, so memory
+    is O(n_steps * d) for the trajectory (O(d) with ``final_only``), never O(n_steps * n_basis).
 
     Parameters
     ----------
@@ -226,57 +164,11 @@ def rollout(
     Trajectory with ``t = phase.t``; ``y(0) = start`` and ``ydot(0) = E y*'(s_0) sdot_0``.
     """
     d = path.weights.shape[-1]
-    start = path.start if start is None else jnp.asarray(start)
-    goal = path.goal if goal is None else jnp.asarray(goal)
-    gains = default_gains(d) if gains is None else gains
-    if method not in ("rk4", "euler"):
-        raise ValueError(f"method must be 'rk4' or 'euler', got {method!r}")
-    eta = scaling(path, start, goal)
-    n = phase.s.shape[-1]
-    dt = phase.t[1] - phase.t[0]
-    external = jnp.zeros((n, d), path.weights.dtype) if external is None else jnp.asarray(external)
-    a, ab = gains.alpha, gains.alpha * gains.beta
-    drive = lambda s, sdot, sddot: _drive(path, s, sdot, sddot, eta, goal, gains)  # noqa: E731
-
-    def accel(y, ydot, u, force):
-        return u - a * ydot - ab * y + obstacle_acceleration(obstacles, y) + force
-
-    knots = (phase.s, phase.sdot, phase.sddot, external)
-    if method == "euler":
-        inputs = jax.tree.map(lambda x: x[:-1], knots)
-
-        def step(state, inp):
-            y, ydot = state
-            s, sdot, sddot, force = inp
-            ydot = ydot + dt * accel(y, ydot, drive(s, sdot, sddot), force)
-            y = y + dt * ydot
-            return (y, ydot), None if final_only else (y, ydot)
-    else:
-        inputs = (jax.tree.map(_midpoint, knots), jax.tree.map(lambda x: x[1:], knots))
-
-        def step(state, inp):
-            y, ydot, u0, f0 = state
-            (sm, sdm, sddm, fm), (s1, sd1, sdd1, f1) = inp
-            um, u1 = drive(sm, sdm, sddm), drive(s1, sd1, sdd1)
-            k1v, k1a = ydot, accel(y, ydot, u0, f0)
-            k2v, k2a = ydot + 0.5 * dt * k1a, accel(y + 0.5 * dt * k1v, ydot + 0.5 * dt * k1a, um, fm)
-            k3v, k3a = ydot + 0.5 * dt * k2a, accel(y + 0.5 * dt * k2v, ydot + 0.5 * dt * k2a, um, fm)
-            k4v, k4a = ydot + dt * k3a, accel(y + dt * k3v, ydot + dt * k3a, u1, f1)
-            y = y + dt / 6.0 * (k1v + 2 * k2v + 2 * k3v + k4v)
-            ydot = ydot + dt / 6.0 * (k1a + 2 * k2a + 2 * k3a + k4a)
-            return (y, ydot, u1, f1), None if final_only else (y, ydot)
-
-    _, dy0, _ = evaluate(path, phase.s[0], order=2)
-    ydot0 = eta * dy0 * phase.sdot[0]
-    carry0 = (start, ydot0)
-    if method == "rk4":  # the drive at the step's start is carried from the previous step
-        carry0 = carry0 + (drive(phase.s[0], phase.sdot[0], phase.sddot[0]), external[0])
-    final, history = jax.lax.scan(step, carry0, inputs, unroll=unroll)
-    if final_only:
-        y, ydot = final[0][None], final[1][None]
-        u, force, t = drive(phase.s[-1:], phase.sdot[-1:], phase.sddot[-1:]), external[-1:], phase.t[-1:]
-    else:
-        y = jnp.concatenate([start[None], history[0]], axis=0)
-        ydot = jnp.concatenate([ydot0[None], history[1]], axis=0)
-        u, force, t = drive(phase.s, phase.sdot, phase.sddot), external, phase.t
-    return Trajectory(t=t, y=y, ydot=ydot, yddot=jax.vmap(accel)(y, ydot, u, force))
+    task = Task(start=path.start if start is None else jnp.asarray(start), goal=path.goal if goal is None else jnp.asarray(goal))
+    coupling = None if obstacles is None else (lambda y: obstacle_acceleration(obstacles, y))
+    traj = primitive_rollout(
+        path_primitive(default_gains(d) if gains is None else gains), path, tabulated(phase.s, phase.sdot, phase.sddot),
+        phase.s.shape[-1], phase.t[1] - phase.t[0], task, force=external, coupling=coupling, method=method,
+        final_only=final_only, unroll=unroll,
+    )
+    return traj._replace(t=phase.t[-1:] if final_only else phase.t)

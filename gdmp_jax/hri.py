@@ -6,8 +6,10 @@ One step of the loop (semi-implicit Euler, step ``dt``):
 2. the human pushes ``F_h = K_h (x_h - y_m) + B_h (x_h' - y_m') + tremor``, toward an
    intention ``x_h``: a fixed point (Fig. 11c, "stop at a point") or a point moving along the
    scaled path at a chosen speed (Fig. 11a, b);
-3. the admittance phase (eq. 27) ``m s'' + b s' = F_r = y_eta*'(s)^T F_h``;
-4. the HIL transformation system (eq. 28), ``F_h`` entering as an acceleration;
+3. the admittance phase (eq. 27) ``m s'' + b s' = F_r = y_eta*'(s)^T F_h``
+   (:func:`gdmp_jax.primitives.timing.admittance_update`);
+4. the HIL transformation system (eq. 28), ``F_h`` entering as an acceleration
+   (:func:`gdmp_jax.primitives.acceleration`, the one transformation system of every primitive);
 5. the robot receives the new ``y``.
 
 The ends of the path stop the phase without injecting energy: at ``s = 0`` or ``s = s_f`` an
@@ -15,7 +17,8 @@ outward ``s''`` is set to 0, and after the step ``s`` is clamped with the outwar
 ``s'`` removed (an inelastic stop: kinetic energy ``m s'^2 / 2`` can only be taken out).
 
 Everything is a pure function of arrays: :func:`simulate` ``jit``s and ``vmap``s over
-:class:`LoopParams` (m, b, t0, tau, K_h, B_h, the task, tremor, seed). Metrics are accumulated
+:class:`LoopParams`, grouped by role: :class:`Admittance` (m, b), :class:`RobotParams` (t0, tau),
+:class:`Human` (K_h, B_h, tremor, seed) and :class:`TaskParams` (the intention). Metrics are accumulated
 in the scan carry, so memory is O(1) per loop unless ``record=True``.
 
 The passivity residual is ``max_t [S(t) - S(0) - int_0^t P_T dt]`` with the storage function
@@ -37,38 +40,66 @@ from gdmp_jax import _validation
 from gdmp_jax.dmp import Gains, default_gains, scaled_path_table, scaling
 from gdmp_jax.hermite import interpolate
 from gdmp_jax.path import GeometricPath
+from gdmp_jax.primitives._base import Reference, acceleration
+from gdmp_jax.primitives.timing import admittance_update
 from gdmp_jax.robot.tracking import TrackingRobot
 
-__all__ = ["LoopParams", "LoopConfig", "LoopMetrics", "loop_params", "simulate", "validate_params"]
+__all__ = [
+    "Admittance", "RobotParams", "Human", "TaskParams", "LoopParams", "LoopConfig", "LoopMetrics", "LoopRecord",
+    "loop_params", "simulate", "validate_params",
+]
 
 
-class LoopParams(NamedTuple):
-    """Parameters of one closed loop; every field is an array, so a batch is a ``vmap`` away.
-
-    Attributes
-    ----------
-    m : admittance mass [kg] (> 0). b : admittance damping [N s/m] (> 0).
-    t0 : robot delay [s] (>= 0). tau : robot low-pass time constant [s] (>= 0, 0 = none).
-    k_h : human stiffness [N/m] (>= 0). b_h : human damping [N s/m] (>= 0).
-    target : (3,) the human's intended point (when ``speed == 0``) [m].
-    speed : speed of the intention along the path [m/s]; 0 means the fixed ``target``.
-    s_start : where the intention and the phase start along the path [m].
-    s_stop : where a moving intention stops (Fig. 11c with ``s_stop < s_f``; clipped to s_f) [m].
-    tremor : peak tremor force per axis [N] (8-12 Hz). seed : int, tremor seed.
-    """
+class Admittance(NamedTuple):
+    """The admittance phase of eq. (27): mass ``m`` [kg] (> 0) and damping ``b`` [N s/m] (> 0)."""
 
     m: jax.Array
     b: jax.Array
+
+
+class RobotParams(NamedTuple):
+    """The command path of the robot: delay ``t0`` [s] (>= 0) and first-order low-pass ``tau`` [s]
+    (>= 0, 0 = none), read by every robot model (:mod:`gdmp_jax.robot`)."""
+
     t0: jax.Array
     tau: jax.Array
+
+
+class Human(NamedTuple):
+    """The human arm: stiffness ``k_h`` [N/m] and damping ``b_h`` [N s/m] (>= 0), peak ``tremor``
+    force per axis [N] (8-12 Hz) and its integer ``seed``."""
+
     k_h: jax.Array
     b_h: jax.Array
+    tremor: jax.Array
+    seed: jax.Array
+
+
+class TaskParams(NamedTuple):
+    """What the human intends.
+
+    Attributes
+    ----------
+    target : (3,) the intended point when ``speed == 0`` [m].
+    speed : speed of the intention along the path [m/s]; 0 means the fixed ``target``.
+    s_start : where the intention and the phase start along the path [m].
+    s_stop : where a moving intention stops (Fig. 11c with ``s_stop < s_f``; clipped to s_f) [m].
+    """
+
     target: jax.Array
     speed: jax.Array
     s_start: jax.Array
     s_stop: jax.Array
-    tremor: jax.Array
-    seed: jax.Array
+
+
+class LoopParams(NamedTuple):
+    """Parameters of one closed loop, grouped by role; every leaf is an array, so a batch is a
+    ``vmap`` away. A new robot or human model reads (or adds) only its own group."""
+
+    admittance: Admittance
+    robot: RobotParams
+    human: Human
+    task: TaskParams
 
 
 class LoopConfig(NamedTuple):
@@ -110,7 +141,7 @@ class LoopMetrics(NamedTuple):
     sdot_tail_rms : rms of ``sdot`` over the last quarter of the run (oscillation) [m/s].
     sdot_peak : max ``|sdot|`` [m/s]. passivity_residual : see the module docstring [J/kg].
     s_final : the final phase [m]. finite : no NaN or inf anywhere in the run.
-    trajectory : dict of recorded arrays ``(n_steps, ...)`` or None.
+    trajectory : LoopRecord of arrays ``(n_steps, ...)`` with ``LoopConfig(record=True)``, else None.
     """
 
     cos_theta_rms: jax.Array
@@ -127,7 +158,58 @@ class LoopMetrics(NamedTuple):
     passivity_residual: jax.Array
     s_final: jax.Array
     finite: jax.Array
-    trajectory: dict | None
+    trajectory: "LoopRecord | None"
+
+
+class LoopRecord(NamedTuple):
+    """One recorded loop, every field ``(n_steps, ...)``: time, phase and its rate, GDMP output
+    ``y``, robot hand ``y_m``, human force, its tangential part ``F_r``, ``P_r = F_r sdot`` and the
+    running passivity residual."""
+
+    t: jax.Array
+    s: jax.Array
+    sdot: jax.Array
+    y: jax.Array
+    y_m: jax.Array
+    force: jax.Array
+    f_r: jax.Array
+    power: jax.Array
+    residual: jax.Array
+
+
+class _Sums(NamedTuple):
+    """Running sums and extrema of the metrics (the scan carry's metric part)."""
+
+    cos2: jax.Array
+    cos_n: jax.Array
+    rmsd2: jax.Array
+    effort: jax.Array
+    lateral: jax.Array
+    track: jax.Array
+    path_err: jax.Array
+    power: jax.Array
+    done: jax.Array
+    lag: jax.Array
+    tail2: jax.Array
+    peak: jax.Array
+    residual: jax.Array
+    finite: jax.Array
+
+
+class _Carry(NamedTuple):
+    """The scan carry: admittance phase, TS state, robot state, the scaled path at ``s``
+    (``y_ref, E y*', E y*''``), the ``sdot`` average, the energy put in, ``S(0)`` and the sums."""
+
+    s: jax.Array
+    sdot: jax.Array
+    y: jax.Array
+    ydot: jax.Array
+    robot: object
+    ref: tuple
+    sdot_average: jax.Array
+    energy_in: jax.Array
+    s_init: jax.Array
+    sums: _Sums
 
 
 def loop_params(
@@ -155,49 +237,53 @@ def loop_params(
     scalars = dict(m=m, b=b, t0=t0, tau=tau, k_h=k_h, b_h=b_h, speed=speed, s_start=s_start, s_stop=s_stop, tremor=tremor)
     target = jnp.asarray(target, dtype=path.weights.dtype)
     shape = jnp.broadcast_shapes(*(jnp.shape(v) for v in scalars.values()), jnp.shape(seed), target.shape[:-1])
-    out = {k: jnp.broadcast_to(jnp.asarray(v, dtype=path.weights.dtype), shape) for k, v in scalars.items()}
+    v = {k: jnp.broadcast_to(jnp.asarray(x, dtype=path.weights.dtype), shape) for k, x in scalars.items()}
     return LoopParams(
-        target=jnp.broadcast_to(target, shape + (3,)),
-        seed=jnp.broadcast_to(jnp.asarray(seed, dtype=jnp.int32), shape),
-        **out,
+        admittance=Admittance(m=v["m"], b=v["b"]),
+        robot=RobotParams(t0=v["t0"], tau=v["tau"]),
+        human=Human(k_h=v["k_h"], b_h=v["b_h"], tremor=v["tremor"],
+                    seed=jnp.broadcast_to(jnp.asarray(seed, dtype=jnp.int32), shape)),
+        task=TaskParams(target=jnp.broadcast_to(target, shape + (3,)), speed=v["speed"], s_start=v["s_start"],
+                        s_stop=v["s_stop"]),
     )
 
 
 def validate_params(params: LoopParams, config: LoopConfig) -> None:
     """Host-side checks of a (batch of) loop parameters; ``ValueError`` naming the argument."""
-    _validation.loop_parameters(params.m, params.b, params.t0, params.k_h, params.b_h)
-    for name in ("tau", "speed", "tremor"):
-        _validation.positive(name, getattr(params, name), allow_zero=True)
-    _validation.as_finite("target", params.target)
+    adm, rob, hum, task = params
+    _validation.loop_parameters(adm.m, adm.b, rob.t0, hum.k_h, hum.b_h)
+    for name, value in (("tau", rob.tau), ("speed", task.speed), ("tremor", hum.tremor)):
+        _validation.positive(name, value, allow_zero=True)
+    _validation.as_finite("target", task.target)
     _validation.positive("dt", config.dt)
     _validation.positive("duration", config.duration)
-    t0_max = float(np.max(np.asarray(params.t0)))
+    t0_max = float(np.max(np.asarray(rob.t0)))
     if t0_max > config.max_delay + 1e-12:
         raise ValueError(f"t0={t0_max:g} exceeds max_delay={config.max_delay:g}: raise LoopConfig.max_delay")
-    t0 = np.asarray(params.t0, dtype=np.float64)
+    t0 = np.asarray(rob.t0, dtype=np.float64)
     inexact = (t0 > 0) & (np.abs(t0 / config.dt - np.round(t0 / config.dt)) > 1e-3)  # float32 t0 allowed
     if np.any(t0 > 0) and (config.dt > np.min(t0[t0 > 0]) or np.any(inexact)):
         raise ValueError(
             f"dt={config.dt:g} is too coarse for t0={float(np.min(t0[t0 > 0])):g}: the delay must be a whole "
             "number (>= 1) of steps"
         )
-    tau = np.asarray(params.tau)
+    tau = np.asarray(rob.tau)
     if np.any((tau > 0) & (tau < config.dt)):
         raise ValueError(f"tau must be 0 or >= dt={config.dt:g}, got {float(np.min(tau[tau > 0])):g}")
     if config.window <= 0 or config.window >= config.duration:
         raise ValueError(f"window={config.window:g} must be > 0 and shorter than the run ({config.duration:g} s)")
 
 
-def _tremor_phases(params: LoopParams, dtype):
+def _tremor_phases(human: Human, dtype):
     """Seeded phases ``(3 frequencies, 3 axes)`` of the tremor, drawn once per loop."""
-    return jax.random.uniform(jax.random.key(params.seed), (3, 3), maxval=2 * jnp.pi, dtype=dtype)
+    return jax.random.uniform(jax.random.key(human.seed), (3, 3), maxval=2 * jnp.pi, dtype=dtype)
 
 
-def _tremor_force(params: LoopParams, phases, t):
+def _tremor_force(human: Human, phases, t):
     """Sum of three sinusoids per axis (8, 10, 12 Hz) with seeded phases, peak ``tremor``."""
     freqs = jnp.array([8.0, 10.0, 12.0], dtype=t.dtype)
     wave = jnp.sum(jnp.sin(2 * jnp.pi * freqs[:, None] * t + phases), axis=0) / 3.0
-    return params.tremor * wave
+    return human.tremor * wave
 
 
 def simulate(
@@ -239,13 +325,14 @@ def simulate(
     start = path.start if start is None else jnp.asarray(start, dtype)
     goal = path.goal if goal is None else jnp.asarray(goal, dtype)
     eta = scaling(path, start, goal)
-    a, ab = gains.alpha, gains.alpha * gains.beta
+    ab = gains.alpha * gains.beta
+    adm, human, task = params.admittance, params.human, params.task
     dt = jnp.asarray(config.dt, dtype)
     n_steps = int(round(config.duration / config.dt))
     smoothing = float(-np.expm1(-config.dt / (0.5 * config.window)))  # EMA gain per step
     tail_from = n_steps - n_steps // 4
     s_f = path.s_f
-    s_goal = jnp.clip(params.s_stop, 1e-9, s_f)
+    s_goal = jnp.clip(task.s_stop, 1e-9, s_f)
     robot = TrackingRobot(config.max_delay, config.dt) if robot is None else robot
 
     table = scaled_path_table(path, eta, goal, config.path_knots)
@@ -254,109 +341,91 @@ def simulate(
         return tuple(jnp.split(interpolate(table, s), 3, axis=-1)[: order + 1])
 
     def intention(t):
-        s_end = jnp.clip(params.s_stop, 0.0, s_f)
-        s_h = jnp.minimum(params.s_start + params.speed * t, s_end)
+        s_end = jnp.clip(task.s_stop, 0.0, s_f)
+        s_h = jnp.minimum(task.s_start + task.speed * t, s_end)
         point, slope = scaled(s_h, 1)
-        moving = params.speed > 0
-        ds_h = jnp.where(s_h < s_end, params.speed, 0.0)
-        return jnp.where(moving, point, params.target), jnp.where(moving, slope * ds_h, 0.0)
+        moving = task.speed > 0
+        ds_h = jnp.where(s_h < s_end, task.speed, 0.0)
+        return jnp.where(moving, point, task.target), jnp.where(moving, slope * ds_h, 0.0)
 
     def storage(ref, sdot, y, ydot):
         """Eq. (32) with ``ref = (y_ref, dy_ref, ...)`` the scaled path at the current s."""
         e, edot = y - ref[0], ydot - ref[1] * sdot
-        return 0.5 * edot @ edot + 0.5 * e @ (ab * e) + 0.5 * params.m * sdot**2
+        return 0.5 * edot @ edot + 0.5 * e @ (ab * e) + 0.5 * adm.m * sdot**2
 
-    s0 = jnp.clip(params.s_start, 0.0, s_f)
+    s0 = jnp.clip(task.s_start, 0.0, s_f)
     y0 = scaled(s0, 0)[0]
-    zero3 = jnp.zeros(3, dtype)
-    robot_state = robot.init(y0, params)
-    phases = _tremor_phases(params, dtype)
+    zero, zero3 = jnp.zeros((), dtype), jnp.zeros(3, dtype)
+    phases = _tremor_phases(human, dtype)
     ref0 = scaled(s0, 2)
-    init = dict(
-        s=s0, sdot=jnp.zeros((), dtype), y=y0, ydot=zero3, robot=robot_state, ref=ref0,
-        sdot_average=jnp.zeros((), dtype),
-        energy_in=jnp.zeros((), dtype), s_init=storage(ref0, 0.0, y0, zero3),
-        acc=dict(
-            cos2=jnp.zeros((), dtype), cos_n=jnp.zeros((), dtype), rmsd2=jnp.zeros((), dtype),
-            effort=jnp.zeros((), dtype), lateral=jnp.zeros((), dtype), track=jnp.zeros((), dtype),
-            path_err=jnp.zeros((), dtype), power=jnp.zeros((), dtype), done=jnp.asarray(config.duration, dtype),
-            lag=jnp.zeros((), dtype),
-            tail2=jnp.zeros((), dtype), peak=jnp.zeros((), dtype), residual=jnp.zeros((), dtype),
-            finite=jnp.asarray(True),
-        ),
-    )
+    sums0 = _Sums(*([zero] * 8), done=jnp.asarray(config.duration, dtype), lag=zero, tail2=zero, peak=zero, residual=zero,
+                  finite=jnp.asarray(True))
+    init = _Carry(s=s0, sdot=zero, y=y0, ydot=zero3, robot=robot.init(y0, params), ref=ref0, sdot_average=zero,
+                  energy_in=zero, s_init=storage(ref0, 0.0, y0, zero3), sums=sums0)
 
-    def step(c, k):
+    def step(c: _Carry, k):
         t = k * dt
-        y_m, ydot_m = robot.output(c["robot"], params)
+        y_m, ydot_m = robot.output(c.robot, params)
         x_h, xdot_h = intention(t)
-        force = params.k_h * (x_h - y_m) + params.b_h * (xdot_h - ydot_m) + _tremor_force(params, phases, t)
-        y_ref, dy, ddy = c["ref"]  # the scaled path at the current s (evaluated once per step)
+        force = human.k_h * (x_h - y_m) + human.b_h * (xdot_h - ydot_m) + _tremor_force(human, phases, t)
+        y_ref, dy, ddy = c.ref  # the scaled path at the current s (evaluated once per step)
         f_r = dy @ force
-        sdot = c["sdot"]
-        sddot = (f_r - params.b * sdot) / params.m
-        blocked = ((c["s"] >= s_f) & (sddot > 0) & (sdot >= 0)) | ((c["s"] <= 0) & (sddot < 0) & (sdot <= 0))
-        sddot = jnp.where(blocked, 0.0, sddot)
-        # Eq. (28): y'' = A B (g - y) - A y' + E[y*'' s'^2 + y*' s'' + A y*' s' + A B (y* - g_r)] + F_h,
-        # written with the scaled path y_ref = g + E (y* - g_r) and its s-derivatives dy, ddy.
-        yddot = ab * (y_ref - c["y"]) + a * (dy * sdot - c["ydot"]) + ddy * sdot**2 + dy * sddot + force
-        new_sdot = sdot + dt * sddot
-        new_s = c["s"] + dt * new_sdot
-        hit_end, hit_start = new_s > s_f, new_s < 0
-        new_sdot = jnp.where(hit_end, jnp.minimum(new_sdot, 0.0), jnp.where(hit_start, jnp.maximum(new_sdot, 0.0), new_sdot))
-        new_s = jnp.clip(new_s, 0.0, s_f)
-        new_ydot = c["ydot"] + dt * yddot
-        new_y = c["y"] + dt * new_ydot
-        new_robot = robot.step(c["robot"], params, new_y, new_ydot, force)
+        new_s, new_sdot, sddot = admittance_update(c.s, c.sdot, f_r, adm.m, adm.b, s_f, dt)  # eq. (27)
+        # Eq. (28): the transformation system with the human force, at the phase of this step.
+        ref = Reference(y=y_ref, ydot=dy * c.sdot, yddot=ddy * c.sdot**2 + dy * sddot, stiffness=ab,
+                        damping=gains.alpha, tangent=dy)
+        new_ydot = c.ydot + dt * acceleration(ref, c.y, c.ydot, force)
+        new_y = c.y + dt * new_ydot
+        new_robot = robot.step(c.robot, params, new_y, new_ydot, force)
 
         # Metrics.
         norm_f = jnp.linalg.norm(force)
         tangent = dy / jnp.maximum(jnp.linalg.norm(dy), 1e-12)
         counted = norm_f > config.force_floor
         cos = jnp.where(counted, tangent @ force / jnp.where(counted, norm_f, 1.0), 0.0)
-        average = c["sdot_average"] + smoothing * (new_sdot - c["sdot_average"])
-        energy_in = c["energy_in"] + dt * (ydot_m @ force)
+        average = c.sdot_average + smoothing * (new_sdot - c.sdot_average)
+        energy_in = c.energy_in + dt * (ydot_m @ force)
         new_ref = scaled(new_s, 2)
-        residual = storage(new_ref, new_sdot, new_y, new_ydot) - c["s_init"] - energy_in
-        acc = c["acc"]
+        residual = storage(new_ref, new_sdot, new_y, new_ydot) - c.s_init - energy_in
+        m = c.sums
         in_tail = k >= tail_from
-        acc = dict(
-            cos2=acc["cos2"] + cos**2, cos_n=acc["cos_n"] + counted, rmsd2=acc["rmsd2"] + (new_sdot - average) ** 2,
-            effort=acc["effort"] + norm_f, lateral=acc["lateral"] + norm_f - jnp.abs(f_r),
-            track=acc["track"] + jnp.linalg.norm(c["y"] - y_m),
-            path_err=jnp.maximum(acc["path_err"], jnp.linalg.norm(y_m - y_ref)),
-            power=acc["power"] + f_r * sdot,
-            done=jnp.where((acc["done"] >= config.duration) & (new_s >= config.completion * s_f), t + dt, acc["done"]),
-            lag=acc["lag"] + jnp.maximum(s_goal - new_s, 0.0) / s_goal,
-            tail2=acc["tail2"] + jnp.where(in_tail, new_sdot**2, 0.0), peak=jnp.maximum(acc["peak"], jnp.abs(new_sdot)),
-            residual=jnp.maximum(acc["residual"], residual),
-            finite=acc["finite"] & jnp.all(jnp.isfinite(new_y)) & jnp.isfinite(new_sdot),
+        sums = _Sums(
+            cos2=m.cos2 + cos**2, cos_n=m.cos_n + counted, rmsd2=m.rmsd2 + (new_sdot - average) ** 2,
+            effort=m.effort + norm_f, lateral=m.lateral + norm_f - jnp.abs(f_r),
+            track=m.track + jnp.linalg.norm(c.y - y_m),
+            path_err=jnp.maximum(m.path_err, jnp.linalg.norm(y_m - y_ref)),
+            power=m.power + f_r * c.sdot,
+            done=jnp.where((m.done >= config.duration) & (new_s >= config.completion * s_f), t + dt, m.done),
+            lag=m.lag + jnp.maximum(s_goal - new_s, 0.0) / s_goal,
+            tail2=m.tail2 + jnp.where(in_tail, new_sdot**2, 0.0), peak=jnp.maximum(m.peak, jnp.abs(new_sdot)),
+            residual=jnp.maximum(m.residual, residual),
+            finite=m.finite & jnp.all(jnp.isfinite(new_y)) & jnp.isfinite(new_sdot),
         )
-        carry = dict(s=new_s, sdot=new_sdot, y=new_y, ydot=new_ydot, robot=new_robot, ref=new_ref,
-                     sdot_average=average, energy_in=energy_in, s_init=c["s_init"], acc=acc)
+        carry = _Carry(s=new_s, sdot=new_sdot, y=new_y, ydot=new_ydot, robot=new_robot, ref=new_ref,
+                       sdot_average=average, energy_in=energy_in, s_init=c.s_init, sums=sums)
         record = None
         if config.record:
-            record = dict(t=t + dt, s=new_s, sdot=new_sdot, y=new_y, y_m=y_m, force=force, f_r=f_r, power=f_r * sdot,
-                          residual=residual)
+            record = LoopRecord(t=t + dt, s=new_s, sdot=new_sdot, y=new_y, y_m=y_m, force=force, f_r=f_r,
+                                power=f_r * c.sdot, residual=residual)
         return carry, record
 
     final, trajectory = jax.lax.scan(jax.checkpoint(step) if remat else step, init, jnp.arange(n_steps))
-    acc = final["acc"]
+    m = final.sums
     n = jnp.asarray(n_steps, dtype)
     return LoopMetrics(
-        cos_theta_rms=jnp.sqrt(acc["cos2"] / jnp.maximum(acc["cos_n"], 1.0)),
-        sdot_rmsd=jnp.sqrt(acc["rmsd2"] / n),
-        effort=acc["effort"] / n,
-        effort_lateral=acc["lateral"] / n,
-        tracking_error=acc["track"] / n,
-        path_error_max=acc["path_err"],
-        power_mean=acc["power"] / n,
-        completion_time=acc["done"],
-        progress_lag=acc["lag"] * dt,
-        sdot_tail_rms=jnp.sqrt(acc["tail2"] / (n_steps - tail_from)),
-        sdot_peak=acc["peak"],
-        passivity_residual=acc["residual"],
-        s_final=final["s"],
-        finite=acc["finite"],
+        cos_theta_rms=jnp.sqrt(m.cos2 / jnp.maximum(m.cos_n, 1.0)),
+        sdot_rmsd=jnp.sqrt(m.rmsd2 / n),
+        effort=m.effort / n,
+        effort_lateral=m.lateral / n,
+        tracking_error=m.track / n,
+        path_error_max=m.path_err,
+        power_mean=m.power / n,
+        completion_time=m.done,
+        progress_lag=m.lag * dt,
+        sdot_tail_rms=jnp.sqrt(m.tail2 / (n_steps - tail_from)),
+        sdot_peak=m.peak,
+        passivity_residual=m.residual,
+        s_final=final.s,
+        finite=m.finite,
         trajectory=trajectory,
     )

@@ -134,11 +134,11 @@ def plot_maps(result: dict, metric: str, filename, overlay: dict | None = None, 
 
 
 def plot_loop_traces(traces: dict, filename) -> str:
-    """Fig. 13: ``s(t)`` and ``P_r(t)`` for a few recorded loops ``{label: trajectory dict}``."""
+    """Fig. 13: ``s(t)`` and ``P_r(t)`` for a few recorded loops ``{label: LoopRecord}``."""
     fig, (ax_s, ax_p) = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
     for label, tr in traces.items():
-        ax_s.plot(np.asarray(tr["t"]), np.asarray(tr["s"]), label=label)
-        ax_p.plot(np.asarray(tr["t"]), np.asarray(tr["power"]), lw=0.8, label=label)
+        ax_s.plot(np.asarray(tr.t), np.asarray(tr.s), label=label)
+        ax_p.plot(np.asarray(tr.t), np.asarray(tr.power), lw=0.8, label=label)
     ax_s.set(ylabel="s [m]", title="stop at a point")
     ax_p.set(xlabel="t [s]", ylabel="P_r = F_r sdot [W]")
     ax_s.legend()

@@ -25,7 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from gdmp_jax.hri import LoopConfig, LoopParams, loop_params, simulate, validate_params
+from gdmp_jax.hri import Admittance, LoopConfig, LoopParams, loop_params, simulate, validate_params
 from gdmp_jax.path import GeometricPath
 from gdmp_jax.sharding import spread_batch
 from gdmp_jax.stability import margins
@@ -72,7 +72,7 @@ def humans_by_delays(path: GeometricPath, humans, delays, **task) -> LoopParams:
 def admittance_objective(
     path: GeometricPath, batch: LoopParams, config: LoopConfig, weights: Weights = Weights(), robot=None
 ) -> Callable:
-    """``J(log_mb)`` for a batch of loops (leading axis); its ``m`` and ``b`` fields are ignored.
+    """``J(log_mb)`` for a batch of loops (leading axis); its ``admittance`` group is ignored.
 
     Returns a pure function of ``log_mb (2,)`` that ``jit``, ``grad`` and ``vmap`` apply to. The
     batch is spread over all local devices (:func:`gdmp_jax.sharding.spread_batch`). ``robot``
@@ -83,9 +83,10 @@ def admittance_objective(
     def objective(log_mb):
         m, b = jnp.exp(log_mb[0]), jnp.exp(log_mb[1])
         params, weight = spread_batch(batch)  # over all local devices
-        params = params._replace(m=jnp.full_like(params.m, m), b=jnp.full_like(params.b, b))
+        adm = params.admittance
+        params = params._replace(admittance=Admittance(m=jnp.full_like(adm.m, m), b=jnp.full_like(adm.b, b)))
         out = jax.vmap(lambda p: simulate(path, p, config, robot=robot, remat=True))(params)
-        pm = margins(m, b, params.t0, params.k_h, params.b_h).phase_margin
+        pm = margins(m, b, params.robot.t0, params.human.k_h, params.human.b_h).phase_margin
         shortfall = jnp.maximum(weights.pm_floor - jnp.where(jnp.isfinite(pm), pm, 180.0), 0.0)
         mean = lambda x: jnp.sum(weight * x) / jnp.sum(weight)  # noqa: E731
         return (

@@ -44,8 +44,8 @@ def test_ideal_robot_is_passive_up_to_integration_error(path):
     for dt in (1e-3, 5e-4):
         out = run(path, params, LoopConfig(duration=4.0, dt=dt, record=True))
         traj = out.trajectory
-        velocity = jnp.gradient(traj["y_m"], dt, axis=1)
-        energy = jnp.sum(jnp.abs(jnp.einsum("bti,bti->bt", velocity, traj["force"])), axis=1) * dt
+        velocity = jnp.gradient(traj.y_m, dt, axis=1)
+        energy = jnp.sum(jnp.abs(jnp.einsum("bti,bti->bt", velocity, traj.force)), axis=1) * dt
         assert bool(jnp.all(out.finite))
         assert float(jnp.max(out.passivity_residual / energy)) < 1e-3
         residuals.append(float(jnp.max(out.passivity_residual)))

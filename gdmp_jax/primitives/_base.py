@@ -106,18 +106,22 @@ class LawInputs(NamedTuple):
 
 
 class TimingLaw(NamedTuple):
-    """How the phase evolves; every field a pure function.
+    """How the phase evolves; every field but ``table`` a pure function.
 
     Attributes
     ----------
     init : ``() -> state`` (any pytree).
     step : ``(state, LawInputs, dt) -> state`` one step ahead.
     phase : ``state -> PhaseState``.
+    table : for an open-loop law known in advance, its PhaseState at every time point (arrays
+        ``(n,)``): :func:`rollout` then scans over it instead of stepping the state (same values,
+        no gather per step). None for laws that read the inputs.
     """
 
     init: Callable[[], Any]
     step: Callable[[Any, LawInputs, Any], Any]
     phase: Callable[[Any], PhaseState]
+    table: PhaseState | None = None
 
 
 class Primitive(NamedTuple):
@@ -219,40 +223,59 @@ def rollout(
     d = task.start.shape[-1]
     dtype = task.start.dtype
     dt = jnp.asarray(dt, dtype)
-    force = jnp.zeros((n_points, d), dtype) if force is None else jnp.asarray(force, dtype)
     couple = (lambda y: 0.0) if coupling is None else coupling  # noqa: E731
+    steps = jnp.arange(n_points - 1)
+    if force is None:
+        forces = (jnp.zeros((n_points - 1, 0), dtype),) * 2  # no force: a term of zero width, added as 0
+        at = lambda f: 0.0 if f.shape[-1] == 0 else f  # noqa: E731
+    else:
+        force = jnp.asarray(force, dtype)
+        forces, at = (force[:-1], force[1:]), (lambda f: f)  # noqa: E731
+    zero_force = jnp.zeros(d, dtype)
 
     def accel(ref, y, ydot, f):
-        return acceleration(ref, y, ydot, f + couple(y))
+        return acceleration(ref, y, ydot, at(f) + couple(y))
 
     state0 = law.init()
     phase0 = law.phase(state0)
     ref0 = reference(phase0)
     y0, ydot0 = (task.start if initial is None else jnp.asarray(initial, dtype)), ref0.ydot
 
-    def inputs(k, y, ydot, ref):
-        return LawInputs(t=k * dt, y=y, ydot=ydot, reference=ref, force=force[k])
+    if law.table is not None:  # open loop: the phases are scanned over, not stepped
+        def column(v):
+            v = jnp.asarray(v, dtype)
+            return jnp.broadcast_to(v if v.ndim == 0 else v[:n_points], (n_points,))
+
+        tab = jax.tree.map(column, law.table)
+        xs = (jax.tree.map(lambda v: v[:-1], tab), jax.tree.map(lambda v: v[1:], tab), *forces)
+
+        def advance(state, k, y, ydot, ref, x):
+            return state, x[1]
+    else:
+        xs = (steps, steps, *forces)
+
+        def advance(state, k, y, ydot, ref, x):
+            f = zero_force + at(x[2])
+            new_state = law.step(state, LawInputs(t=k * dt, y=y, ydot=ydot, reference=ref, force=f), dt)
+            return new_state, law.phase(new_state)
 
     if method == "euler":
 
-        def step(carry, k):
-            y, ydot, state = carry
-            ref = reference(law.phase(state))
-            new_ydot = ydot + dt * accel(ref, y, ydot, force[k])
+        def step(carry, x):
+            y, ydot, state, ph0, k = carry
+            ref = reference(ph0)
+            new_ydot = ydot + dt * accel(ref, y, ydot, x[2])
             new_y = y + dt * new_ydot
-            new_state = law.step(state, inputs(k, y, ydot, ref), dt)
-            out = None if final_only else (new_y, new_ydot, law.phase(new_state))
-            return (new_y, new_ydot, new_state), out
-
-        carry0 = (y0, ydot0, state0)
+            new_state, ph1 = advance(state, k, y, ydot, ref, x)
+            out = None if final_only else (new_y, new_ydot, ph1)
+            return (new_y, new_ydot, new_state, ph1, k + 1), out
     else:
 
-        def step(carry, k):
-            y, ydot, state, ph0, ref0_ = carry
-            new_state = law.step(state, inputs(k, y, ydot, ref0_), dt)
-            ph1 = law.phase(new_state)
+        def step(carry, x):
+            y, ydot, state, ph0, k, ref0_ = carry
+            new_state, ph1 = advance(state, k, y, ydot, ref0_, x)
             refm, ref1 = reference(_midpoint(ph0, ph1)), reference(ph1)
-            f0, f1 = force[k], force[k + 1]
+            f0, f1 = x[2], x[3]
             fm = 0.5 * (f0 + f1)
             k1v, k1a = ydot, accel(ref0_, y, ydot, f0)
             k2v, k2a = ydot + 0.5 * dt * k1a, accel(refm, y + 0.5 * dt * k1v, ydot + 0.5 * dt * k1a, fm)
@@ -261,18 +284,21 @@ def rollout(
             new_y = y + dt / 6.0 * (k1v + 2 * k2v + 2 * k3v + k4v)
             new_ydot = ydot + dt / 6.0 * (k1a + 2 * k2a + 2 * k3a + k4a)
             out = None if final_only else (new_y, new_ydot, ph1)
-            return (new_y, new_ydot, new_state, ph1, ref1), out
+            return (new_y, new_ydot, new_state, ph1, k + 1, ref1), out
 
-        carry0 = (y0, ydot0, state0, phase0, ref0)
-    final, history = jax.lax.scan(step, carry0, jnp.arange(n_points - 1), unroll=unroll)
+    carry0 = (y0, ydot0, state0, phase0, jnp.int32(0)) + ((ref0,) if method == "rk4" else ())
+    final, history = jax.lax.scan(step, carry0, xs, unroll=unroll)
+    last_force = jnp.zeros((1, 0), dtype) if force is None else force[-1:]
     if final_only:
-        phases = jax.tree.map(lambda v: v[None], law.phase(final[2]))
-        y, ydot, forces, t = final[0][None], final[1][None], force[-1:], (n_points - 1) * dt * jnp.ones(1, dtype)
+        phases = jax.tree.map(lambda v: v[None], final[3])
+        y, ydot, t = final[0][None], final[1][None], (n_points - 1) * dt * jnp.ones(1, dtype)
+        all_forces = last_force
     else:
         phases = jax.tree.map(lambda a, h: jnp.concatenate([a[None], h]), phase0, history[2])
         y = jnp.concatenate([y0[None], history[0]])
         ydot = jnp.concatenate([ydot0[None], history[1]])
-        forces, t = force, dt * jnp.arange(n_points, dtype=dtype)
+        t = dt * jnp.arange(n_points, dtype=dtype)
+        all_forces = jnp.zeros((n_points, 0), dtype) if force is None else force
     refs = jax.vmap(reference)(phases)
-    yddot = jax.vmap(accel)(refs, y, ydot, forces)
+    yddot = jax.vmap(accel)(refs, y, ydot, all_forces)
     return Trajectory(t=t, y=y, ydot=ydot, yddot=yddot, x=phases.x)

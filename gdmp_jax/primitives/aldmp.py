@@ -21,12 +21,12 @@ import jax.numpy as jnp
 import numpy as np
 
 from gdmp_jax.basis import uniform_basis
-from gdmp_jax.dmp import default_gains
 from gdmp_jax.path import GeometricPath, fit_path
 from gdmp_jax.primitives._base import Primitive
 from gdmp_jax.primitives.classical import smoothed_demo
 from gdmp_jax.primitives.gdmp import check_path_task, path_reference, path_task, stretched_law
 from gdmp_jax.sampling import SpatialSamples
+from gdmp_jax.scaling import default_gains
 
 __all__ = ["ALDMPParams", "segment", "fit_aldmp", "aldmp_primitive"]
 

@@ -12,12 +12,12 @@ import math
 
 import jax.numpy as jnp
 
-from gdmp_jax.dmp import Gains, default_gains, scaling
 from gdmp_jax.path import GeometricPath, evaluate
 from gdmp_jax.primitives._base import PhaseState, Primitive, Reference, Task
 from gdmp_jax.primitives.timing import tabulated
+from gdmp_jax.scaling import Gains, default_gains, scaling
 
-__all__ = ["path_reference", "path_task", "check_path_task", "stretched_law", "gdmp_primitive"]
+__all__ = ["path_reference", "path_task", "check_path_task", "stretched_law", "path_primitive", "gdmp_primitive"]
 
 
 def path_reference(path: GeometricPath, phase: PhaseState, task: Task, stiffness, damping) -> Reference:
@@ -72,28 +72,38 @@ def stretched_law(t_demo, x_demo, duration_demo, dt, duration=None, settle: floa
     return tabulated(x, xdot, jnp.gradient(xdot, dt)), n_points
 
 
+def path_primitive(gains: Gains) -> Primitive:
+    """The GDMP reference over a bare :class:`~gdmp_jax.path.GeometricPath` (no fit, no clock):
+    what :func:`gdmp_jax.dmp.rollout` drives with a given phase."""
+    return Primitive(
+        name="gdmp",
+        fit=None,
+        reference=lambda path, phase, task: path_reference(path, phase, task, gains.alpha * gains.beta, gains.alpha),
+        clock=None,
+        demonstrated=path_task,
+        check_task=check_path_task,
+        reversible=True,
+    )
+
+
 def gdmp_primitive(gains: Gains | None = None) -> Primitive:
     """The GDMP primitive with transformation gains ``gains`` (default alpha = 40, beta = 10)."""
     from gdmp_jax.io import fit_model
     from gdmp_jax.phase import original_phase
 
-    gains = default_gains(3) if gains is None else gains
-
-    def reference(model, phase, task):
-        return path_reference(model.path, phase, task, gains.alpha * gains.beta, gains.alpha)
+    on_path = path_primitive(default_gains(3) if gains is None else gains)
 
     def clock(model, task, dt, duration=None, settle: float = 0.0):
         phase = original_phase(model.samples, dt=dt)
         if duration is None and settle == 0.0:
             return tabulated(phase.s, phase.sdot, phase.sddot), int(phase.t.shape[0])
         span = float(phase.t[-1] - phase.t[0])
-        law, n = stretched_law(phase.t, phase.s, span, dt, duration, settle, dtype=phase.s.dtype)
-        return law, n
+        return stretched_law(phase.t, phase.s, span, dt, duration, settle, dtype=phase.s.dtype)
 
     return Primitive(
         name="gdmp",
         fit=lambda t, y, delta=0.006, n_basis=22, append_last=False: fit_model(t, y, delta, n_basis, append_last),
-        reference=reference,
+        reference=lambda model, phase, task: on_path.reference(model.path, phase, task),
         clock=clock,
         demonstrated=lambda model: path_task(model.path),
         check_task=lambda model, task: check_path_task(model.path, task),

@@ -33,7 +33,8 @@ def tabulated(x, xdot, xddot) -> TimingLaw:
     def phase(k):
         return phase_state(x[k], xdot[k], xddot[k])
 
-    return TimingLaw(init=lambda: jnp.int32(0), step=lambda k, inputs, dt: jnp.minimum(k + 1, last), phase=phase)
+    return TimingLaw(init=lambda: jnp.int32(0), step=lambda k, inputs, dt: jnp.minimum(k + 1, last), phase=phase,
+                     table=phase_state(x, xdot, xddot))
 
 
 def _canonical_phase(x, tau, alpha_x, tau_dot=0.0) -> PhaseState:

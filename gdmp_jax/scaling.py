@@ -1,0 +1,62 @@
+"""The per-axis gains of the transformation system and the start/goal scaling ``eta`` (eq. 9, 15).
+
+An axis whose demonstration does not move from start to goal (``|g_r - y_r(0)| <= tol``) cannot
+be scaled: if the new start and goal are also equal on that axis, ``eta = 1`` there (the path
+keeps its shape, shifted); if they differ, :func:`scaling` raises ``ValueError`` (under ``jit``
+the fallback ``eta = 1`` is used).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from gdmp_jax import _validation
+from gdmp_jax.path import GeometricPath
+
+__all__ = ["Gains", "default_gains", "scaling"]
+
+
+class Gains(NamedTuple):
+    """Per-axis gains ``alpha`` and ``beta`` of the transformation system, shape ``(d,)``."""
+
+    alpha: jax.Array
+    beta: jax.Array
+
+
+def default_gains(d: int = 3, alpha: float = 40.0, beta: float | None = None) -> Gains:
+    """Critically damped gains: ``alpha = 40``, ``beta = alpha / 4`` on every axis."""
+    beta = alpha / 4.0 if beta is None else beta
+    if alpha <= 0 or beta <= 0:
+        raise ValueError(f"alpha and beta must be > 0, got alpha={alpha}, beta={beta}")
+    return Gains(alpha=jnp.full(d, float(alpha)), beta=jnp.full(d, float(beta)))
+
+
+def scaling(path: GeometricPath, start, goal, tol: float = 1e-9) -> jax.Array:
+    """Per-axis scaling ``eta = (g - y(0)) / (g_r - y_r(0))`` of eq. (9).
+
+    Parameters
+    ----------
+    path : GeometricPath. start, goal : (..., d) new start ``y(s(0))`` and goal ``g``.
+    tol : an axis with ``|g_r - y_r(0)| <= tol`` is degenerate (see the module docstring).
+
+    Returns
+    -------
+    eta : (..., d).
+    """
+    if _validation.is_concrete(path.start, path.goal, start, goal):
+        wanted_np = _validation.as_finite("goal", goal) - _validation.as_finite("start", start)
+        bad = (np.abs(np.asarray(path.goal) - np.asarray(path.start)) <= tol) & (np.abs(wanted_np) > tol)
+        if np.any(bad):
+            index = tuple(np.argwhere(bad)[0])
+            raise ValueError(
+                f"goal - start = {wanted_np[index]:g} on axis {index[-1]}, "
+                f"but the demonstration has g_r = y_r(0) there: the scaling eta (eq. 9) is undefined"
+            )
+    demo = path.goal - path.start
+    wanted = jnp.asarray(goal) - jnp.asarray(start)
+    degenerate = jnp.abs(demo) <= tol
+    return jnp.where(degenerate, 1.0, wanted / jnp.where(degenerate, 1.0, demo))
