@@ -48,35 +48,61 @@ def _quality_json(path, samples) -> dict:
     }
 
 
-def _cmd_fit(args) -> dict:
-    from gdmp_jax.io import fit_model, load_demo, save_model, with_joint_path
+def _fit_options(args) -> dict:
+    """The options of ``gdmp fit`` that the chosen method takes (others must not be given)."""
+    method = args.method
+    if method == "gdmp":
+        if args.delta is None:
+            raise ValueError("--delta is required for --method gdmp")
+        options = {"delta": args.delta, "append_last": args.append_last}
+    else:
+        given = [flag for flag, value in (("--delta", args.delta), ("--append-last", args.append_last),
+                                          ("--panda", args.panda)) if value]
+        if given:
+            raise ValueError(f"{', '.join(given)} only applies to --method gdmp, not {method}")
+        options = {}
+    if method == "dmp_p":
+        options.update(duration=args.duration, v_max=np.inf if args.task_vmax is None else args.task_vmax,
+                       a_max=np.inf if args.task_amax is None else args.task_amax)
+    elif any(v is not None for v in (args.duration, args.task_vmax, args.task_amax)):
+        raise ValueError(f"--duration, --task-vmax and --task-amax only apply to --method dmp_p, not {method}")
+    if args.n_basis is not None:
+        if args.n_basis < 2:
+            raise ValueError(f"--n-basis must be >= 2, got {args.n_basis}")
+        options["n_basis"] = args.n_basis
+    return options
 
+
+def _cmd_fit(args) -> dict:
+    from gdmp_jax.io import load_demo, save_primitive, with_joint_path
+    from gdmp_jax.primitives import get
+
+    primitive = get(args.method)
     t, y = load_demo(args.demo)
-    if args.n_basis < 2:
-        raise ValueError(f"--n-basis must be >= 2, got {args.n_basis}")
-    model = fit_model(t, y, args.delta, n_basis=args.n_basis, append_last=args.append_last)
+    options = _fit_options(args)
+    params = primitive.fit(t, y if args.method == "gdmp" else y[:, :3], **options)
     if args.panda:
-        model = with_joint_path(model)
-    save_model(args.output, model)
-    return {"model": args.output, "delta": args.delta, "n_basis": args.n_basis, "joint_data": model.joints is not None,
-            **_quality_json(model.path, model.samples)}
+        params = with_joint_path(params)
+    save_primitive(args.output, args.method, params)
+    summary = {"model": args.output, "method": args.method, **{k: v for k, v in options.items() if np.isscalar(v)}}
+    if args.method == "gdmp":
+        summary.update(joint_data=params.joints is not None, **_quality_json(params.path, params.samples))
+    return summary
 
 
 def _cmd_reproduce(args) -> dict:
-    from gdmp_jax.dmp import rollout
-    from gdmp_jax.io import load_model
-    from gdmp_jax.phase import original_phase
+    from gdmp_jax.io import load_primitive
+    from gdmp_jax.primitives import get, reproduce
 
-    model = load_model(args.model)
-    path = model.path
-    start = path.start if args.start is None else np.asarray(args.start, dtype=float)
-    goal = path.goal if args.goal is None else np.asarray(args.goal, dtype=float)
-    phase = original_phase(model.samples, dt=args.dt)
-    traj = rollout(path, phase, start, goal)
+    method, params = load_primitive(args.model)
+    primitive = get(method)
+    traj = reproduce(primitive, params, args.start, args.goal, dt=args.dt, duration=args.duration,
+                     settle=args.settle, backwards=args.backwards)
     cols = [traj.t, *np.asarray(traj.y).T, *np.asarray(traj.ydot).T, *np.asarray(traj.yddot).T]
     header = ["t", "x", "y", "z", "vx", "vy", "vz", "ax", "ay", "az"]
     _write_csv(args.output, header, cols)
-    return {"output": args.output, "steps": int(traj.t.shape[0]), "duration_s": float(traj.t[-1] - traj.t[0])}
+    return {"output": args.output, "method": method, "steps": int(traj.t.shape[0]),
+            "duration_s": float(traj.t[-1] - traj.t[0])}
 
 
 def _plan(model, args):
@@ -304,10 +330,15 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", required=True, help="output CSV: t,s, then the sample columns")
     p.set_defaults(run=_cmd_sample)
 
-    p = sub.add_parser("fit", help="fit a GDMP to a demonstration file and save it")
+    p = sub.add_parser("fit", help="fit a GDMP (or a baseline DMP: --method) to a demonstration file and save it")
     p.add_argument("demo", help="demonstration file (.csv, .npy, .mat)")
-    p.add_argument("--delta", type=float, required=True, help="spatial period Delta [m]")
-    p.add_argument("--n-basis", type=int, default=22, help="number of RBFs (default 22)")
+    p.add_argument("--method", default="gdmp", metavar="NAME",
+                   help="gdmp (default), dmp, tcdmp, ssdmp, rdmp, dmp_p or aldmp")
+    p.add_argument("--delta", type=float, help="spatial period Delta [m] (gdmp; required there)")
+    p.add_argument("--n-basis", type=int, help="number of RBFs (default: 22 gdmp, 50 dmp family, 30 rdmp/dmp_p/aldmp)")
+    p.add_argument("--duration", type=float, help="dmp_p: the fixed duration T [s] (default the demonstration's)")
+    p.add_argument("--task-vmax", type=float, metavar="V", help="dmp_p: speed limit ||y'|| [m/s]")
+    p.add_argument("--task-amax", type=float, metavar="A", help="dmp_p: acceleration limit ||y''|| [m/s^2]")
     p.add_argument("--append-last", action="store_true", help="append the final raw point")
     p.add_argument("--panda", action="store_true", help="add the Panda joint path q*(s) by IK (for 'gdmp plan --panda-joint-limits')")
     p.add_argument("-o", "--output", required=True, help="model file (.npz)")
@@ -326,8 +357,11 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", required=True, help="output CSV: t,s,sdot,sddot,sdddot")
     p.set_defaults(run=_cmd_plan)
 
-    p = sub.add_parser("reproduce", help="roll a saved GDMP out under the original timing law")
-    p.add_argument("model", help="model file written by 'gdmp fit'")
+    p = sub.add_parser("reproduce", help="roll a saved model out under its own clock (the GDMP: the original timing law)")
+    p.add_argument("model", help="model file written by 'gdmp fit' (any method)")
+    p.add_argument("--duration", type=float, help="time-scale the motion to this duration [s]")
+    p.add_argument("--settle", type=float, default=0.0, help="extra seconds at the end, the phase at rest")
+    p.add_argument("--backwards", action="store_true", help="play the motion from the goal back to the start")
     p.add_argument("--start", type=float, nargs=3, metavar=("X", "Y", "Z"), help="new start")
     p.add_argument("--goal", type=float, nargs=3, metavar=("X", "Y", "Z"), help="new goal")
     p.add_argument("--dt", type=float, default=1e-3, help="time step [s] (default 0.001)")

@@ -9,28 +9,30 @@ Demonstrations
 
 Models
 ------
-A fitted GDMP is saved as a NumPy ``.npz`` archive: the arrays of the
-:class:`~gdmp_jax.path.GeometricPath` and of the :class:`~gdmp_jax.sampling.SpatialSamples`
-(so the original timing law can be replayed), with ``delta`` and a format version; a model
-with joint data also stores the Panda joint path ``q*(s)`` (``joint_*`` arrays, eq. 26). Arrays
-are stored as they are, so loading gives back the same bits.
+A fitted primitive of any registered method (:mod:`gdmp_jax.primitives`) is saved as a NumPy
+``.npz`` archive: ``format``, ``method`` and one array per leaf of its parameters. For a GDMP
+those are the :class:`~gdmp_jax.path.GeometricPath`, the :class:`~gdmp_jax.sampling.SpatialSamples`
+(so the original timing law can be replayed), ``delta`` and, with joint data, the Panda joint
+path ``q*(s)`` (eq. 26). Arrays are stored as they are, so loading gives back the same bits.
 """
 
 from __future__ import annotations
 
 import os
+import types
+import typing
 from typing import NamedTuple
 
 import jax.numpy as jnp
 import numpy as np
 
-from gdmp_jax.basis import RBFBasis
 from gdmp_jax.path import GeometricPath, fit_path
 from gdmp_jax.sampling import SpatialSamples, spatial_sampling
 
-__all__ = ["GDMPModel", "load_demo", "fit_model", "save_model", "load_model", "with_joint_path"]
+__all__ = ["GDMPModel", "load_demo", "fit_model", "save_model", "load_model", "save_primitive", "load_primitive", "with_joint_path"]
 
-MODEL_FORMAT = 1
+#: Version 2: every method's parameters under ``params/``, with ``method`` recorded.
+MODEL_FORMAT = 2
 
 
 class GDMPModel(NamedTuple):
@@ -48,16 +50,6 @@ def with_joint_path(model: GDMPModel) -> GDMPModel:
     from gdmp_jax.robot.panda import fit_joint_path
 
     return model._replace(joints=fit_joint_path(model.samples, model.path))
-
-
-def _path_arrays(prefix: str, path: GeometricPath) -> dict:
-    return {f"{prefix}weights": path.weights, f"{prefix}centres": path.basis.centres, f"{prefix}widths": path.basis.widths,
-            f"{prefix}s_f": path.s_f, f"{prefix}start": path.start, f"{prefix}goal": path.goal}
-
-
-def _path_from(prefix: str, j: dict) -> GeometricPath:
-    return GeometricPath(weights=j[f"{prefix}weights"], basis=RBFBasis(centres=j[f"{prefix}centres"], widths=j[f"{prefix}widths"]),
-                         s_f=j[f"{prefix}s_f"], start=j[f"{prefix}start"], goal=j[f"{prefix}goal"])
 
 
 def _split_columns(name: str, table: np.ndarray):
@@ -127,47 +119,100 @@ def fit_model(t, y, delta: float, n_basis: int = 22, append_last: bool = False) 
     return GDMPModel(path=fit_path(position, n_basis), samples=samples, delta=float(delta))
 
 
-def save_model(filename: str | os.PathLike, model: GDMPModel) -> None:
-    """Write ``model`` to an ``.npz`` file (see the module docstring)."""
-    smp = model.samples
-    arrays = {
-        "format": np.array(MODEL_FORMAT),
-        "delta": np.array(model.delta),
-        **_path_arrays("", model.path),
-        **({} if model.joints is None else _path_arrays("joint_", model.joints)),
-        "samples_s": smp.s,
-        "samples_y": smp.y,
-        "samples_t": smp.t,
-        "samples_count": smp.count,
-        "samples_overflow": smp.overflow,
-    }
+def _to_arrays(prefix: str, value, out: dict) -> dict:
+    """Flatten a NamedTuple of arrays (nested, ``None`` fields skipped) into ``{prefix/field: array}``."""
+    if value is None:
+        return out
+    if isinstance(value, tuple) and hasattr(value, "_fields"):
+        for name in value._fields:
+            _to_arrays(f"{prefix}/{name}", getattr(value, name), out)
+    else:
+        out[prefix] = np.asarray(value)
+    return out
+
+
+def _from_arrays(prefix: str, kind, arrays: dict):
+    """Rebuild a value of type ``kind`` (a NamedTuple class, possibly optional) from ``arrays``."""
+    optional = typing.get_origin(kind) in (typing.Union, types.UnionType)
+    if optional:
+        kind = next(k for k in typing.get_args(kind) if k is not type(None))
+    if isinstance(kind, type) and issubclass(kind, tuple) and hasattr(kind, "_fields"):
+        if optional and not any(k.startswith(prefix + "/") for k in arrays):
+            return None
+        hints = typing.get_type_hints(kind)
+        return kind(**{name: _from_arrays(f"{prefix}/{name}", hints[name], arrays) for name in kind._fields})
+    if prefix not in arrays:
+        raise KeyError(prefix)
+    value = arrays[prefix]
+    return float(value) if kind is float else jnp.asarray(value)
+
+
+def _params_type(method: str):
+    from gdmp_jax.primitives.aldmp import ALDMPParams
+    from gdmp_jax.primitives.classical import DMPParams
+    from gdmp_jax.primitives.rdmp import RDMPParams
+
+    return {"gdmp": GDMPModel, "dmp": DMPParams, "tcdmp": DMPParams, "ssdmp": DMPParams, "rdmp": RDMPParams,
+            "dmp_p": RDMPParams, "aldmp": ALDMPParams}[method]
+
+
+def save_primitive(filename: str | os.PathLike, method: str, params) -> None:
+    """Write the fitted ``params`` of a registered primitive to an ``.npz`` file.
+
+    The archive holds ``format`` (:data:`MODEL_FORMAT`), ``method`` and one array per leaf of
+    ``params`` under ``params/<field>/...``; loading gives back the same bits.
+    """
+    from gdmp_jax.primitives import get
+
+    get(method)  # an unknown method is a ValueError naming the known ones
+    arrays = {"format": np.array(MODEL_FORMAT), "method": np.array(method), **_to_arrays("params", params, {})}
     with open(filename, "wb") as fh:
-        np.savez(fh, **{k: np.asarray(v) for k, v in arrays.items()})
+        np.savez(fh, **arrays)
 
 
-def load_model(filename: str | os.PathLike) -> GDMPModel:
-    """Read a model written by :func:`save_model`.
+def load_primitive(filename: str | os.PathLike):
+    """Read a file written by :func:`save_primitive`: returns ``(method, params)``.
 
     Raises
     ------
     ValueError
-        The file is missing, not an ``.npz`` archive, or lacks a field.
+        The file is missing, not an ``.npz`` archive, of another format version, of an unknown
+        method, or lacks a field.
     """
+    from gdmp_jax.primitives import get
+
     name = os.fspath(filename)
     try:
         with np.load(name, allow_pickle=False) as data:
             arrays = {k: data[k] for k in data.files}
-    except (OSError, ValueError) as exc:
+    except (OSError, ValueError, EOFError) as exc:
         raise ValueError(f"model file {name!r} cannot be read: {exc}") from exc
     try:
-        if int(arrays["format"]) != MODEL_FORMAT:
-            raise ValueError(f"model file {name!r} has format {int(arrays['format'])}, expected {MODEL_FORMAT}")
-        j = {k: jnp.asarray(v) for k, v in arrays.items()}
-        path = _path_from("", j)
-        joints = _path_from("joint_", j) if "joint_weights" in j else None
-        samples = SpatialSamples(
-            s=j["samples_s"], y=j["samples_y"], t=j["samples_t"], count=j["samples_count"], overflow=j["samples_overflow"]
-        )
+        version = int(arrays["format"])
+        if version != MODEL_FORMAT:
+            raise ValueError(f"model file {name!r} has format {version}, expected {MODEL_FORMAT}: fit it again")
+        method = str(arrays["method"])
+        get(method)
+        params = _from_arrays("params", _params_type(method), arrays)
     except KeyError as exc:
         raise ValueError(f"model file {name!r} lacks the field {exc.args[0]!r}") from exc
-    return GDMPModel(path=path, samples=samples, delta=float(arrays["delta"]), joints=joints)
+    return method, params
+
+
+def save_model(filename: str | os.PathLike, model: GDMPModel) -> None:
+    """Write a GDMP ``model`` to an ``.npz`` file (:func:`save_primitive` with method ``gdmp``)."""
+    save_primitive(filename, "gdmp", model)
+
+
+def load_model(filename: str | os.PathLike) -> GDMPModel:
+    """Read a GDMP model written by :func:`save_model`.
+
+    Raises
+    ------
+    ValueError
+        As :func:`load_primitive`, or the file holds another method's model.
+    """
+    method, model = load_primitive(filename)
+    if method != "gdmp":
+        raise ValueError(f"model file {os.fspath(filename)!r} holds a {method!r} model, not a GDMP: use load_primitive")
+    return model
