@@ -132,9 +132,11 @@ class Primitive(NamedTuple):
     name : registry name.
     fit : ``(t (N,), y (N, d), **options) -> params`` from a time-sampled demonstration.
     reference : ``(params, PhaseState, Task) -> Reference``, a pure function.
-    clock : ``(params, task, dt, duration=None) -> (TimingLaw, n_points)``: the primitive's own
-        timing law (the demonstration's, or its canonical system), over ``duration`` seconds
-        (default: the demonstration's duration).
+    clock : ``(params, task, dt, duration=None, settle=0) -> (TimingLaw, n_points)``: the
+        primitive's own timing law (the demonstration's, or its canonical system), time-scaled so
+        that the motion takes ``duration`` seconds (default as demonstrated), then ``settle``
+        seconds at rest. It reads ``params`` on the host (so ``params`` must be concrete; the
+        task may be traced: ``vmap`` over goals works).
     demonstrated : ``params -> Task``, the demonstrated start and goal.
     check_task : ``(params, task) -> None``: host-side checks (``ValueError``).
     reversible : whether a timing law may drive the phase backwards.

@@ -3,7 +3,7 @@ compares against it (Sect. 4.2, eq. 22).
 
 The demonstration is filtered, its speed ``||y'(t)||`` computed, and it is **segmented at
 pauses**: samples slower than ``speed_threshold`` (default 2 % of the peak speed) are pause
-samples, and motion segments shorter than ``min_segment`` seconds are dropped. Within the
+samples, and motion segments shorter than ``min_segment`` (0.2 s) are dropped. Within the
 segments the arc length ``lambda(t) = int ||y'|| dt`` is strictly increasing (the inversion of
 eq. 22 exists); pauses add nothing. The segments are joined in order into one path
 ``y*(lambda)`` fitted with RBFs on the time samples (so ``||dy*/dlambda||`` is close to, but not
@@ -62,15 +62,16 @@ def segment(speed, dt, threshold, min_segment):
     return mask, ranges
 
 
-def fit_aldmp(t, y, n_basis: int = 30, speed_threshold: float | None = None, min_segment: float = 0.05,
-              smoothing: float = 0.02, width_scale: float = 1.5) -> ALDMPParams:
+def fit_aldmp(t, y, n_basis: int = 30, speed_threshold: float | None = None, min_segment: float = 0.2,
+              smoothing: float = 0.05, width_scale: float = 1.5) -> ALDMPParams:
     """Segment the demonstration at pauses, integrate its arc length and fit ``y*(lambda)``.
 
     Parameters
     ----------
     t : (N,) times. y : (N, d) positions. n_basis : RBFs along ``lambda``.
     speed_threshold : pause speed [m/s] (default 2 % of the peak speed of the filtered demo).
-    min_segment : shortest motion segment kept [s]. smoothing : Gaussian filter [s].
+    min_segment : shortest motion segment kept [s]. smoothing : Gaussian filter [s] (50 ms: the
+        8-12 Hz tremor is then below 1 % of itself, so it does not count as motion).
 
     Raises
     ------
@@ -105,7 +106,7 @@ def aldmp_primitive() -> Primitive:
     """The registry entry ``aldmp``; its clock replays the demonstrated ``lambda(t)``."""
 
     def clock(p, task, dt, duration=None, settle: float = 0.0):
-        return stretched_law(np.asarray(p.t), np.asarray(p.lam), float(p.t[-1]), dt, duration, settle,
+        return stretched_law(np.asarray(p.t), np.asarray(p.lam), float(np.asarray(p.t)[-1]), dt, duration, settle,
                              dtype=p.path.weights.dtype)
 
     return Primitive(

@@ -85,12 +85,14 @@ class QPSolution(NamedTuple):
     converged: jax.Array
 
 
-def solve_qp(problem: QPProblem, tol: float = 1e-7, max_iter: int = 100) -> QPSolution:
+def solve_qp(problem: QPProblem, tol: float = 1e-9, max_iter: int = 150) -> QPSolution:
     """Solve the per-axis QPs with ``qpax`` (vmapped over axes).
 
     The rows of ``G`` and ``A`` are normalised and the cost scaled to a unit largest entry before
     the interior point method runs (its residual test is absolute); the multipliers are mapped
-    back to the problem as given.
+    back to the problem as given. ``converged`` is qpax's own test (its slack floor keeps the
+    complementarity above ~1e-8, so at ``tol = 1e-9`` it often reads False on a solution that
+    meets the KKT conditions to 1e-6; :func:`fit_dmp_p` checks feasibility itself).
     """
     import qpax
 
@@ -140,11 +142,11 @@ def fit_dmp_p(t, y, duration=None, v_max=np.inf, a_max=np.inf, n_points: int = 2
     problem = qp_problem(basis, x, jnp.asarray(targets), jnp.asarray(start), jnp.asarray(goal), duration,
                          jnp.asarray(v), jnp.asarray(a), bounds)
     solution = solve_qp(problem)
-    weights, converged = solution.w, solution.converged
+    weights = solution.w
     violation = np.nan_to_num(np.max(np.asarray(jnp.einsum("dkn,dn->dk", problem.G, weights) - problem.h), axis=-1), nan=np.inf)
     residual = np.max(np.abs(np.asarray(jnp.einsum("dkn,dn->dk", problem.A, weights) - problem.b)), axis=-1)
     scale = np.maximum(np.max(np.abs(np.asarray(problem.h)), axis=-1), 1.0)
-    bad = (~np.asarray(converged)) | (violation > 1e-6 * scale) | (residual > 1e-6)
+    bad = ~np.all(np.isfinite(np.asarray(weights)), axis=-1) | (violation > 1e-6 * scale) | (residual > 1e-6)
     if np.any(bad):
         axis = int(np.flatnonzero(bad)[0])
         raise ValueError(

@@ -10,7 +10,9 @@ from __future__ import annotations
 
 import math
 
+import jax
 import jax.numpy as jnp
+import numpy as np
 
 from gdmp_jax.path import GeometricPath, evaluate
 from gdmp_jax.primitives._base import PhaseState, Primitive, Reference, Task
@@ -94,11 +96,12 @@ def gdmp_primitive(gains: Gains | None = None) -> Primitive:
     on_path = path_primitive(default_gains(3) if gains is None else gains)
 
     def clock(model, task, dt, duration=None, settle: float = 0.0):
-        phase = original_phase(model.samples, dt=dt)
+        # Host arrays: the grid length is read off the samples, also when called under jit.
+        phase = original_phase(jax.tree.map(np.asarray, model.samples), dt=dt)
+        n = int(phase.s.shape[0])
         if duration is None and settle == 0.0:
-            return tabulated(phase.s, phase.sdot, phase.sddot), int(phase.t.shape[0])
-        span = float(phase.t[-1] - phase.t[0])
-        return stretched_law(phase.t, phase.s, span, dt, duration, settle, dtype=phase.s.dtype)
+            return tabulated(phase.s, phase.sdot, phase.sddot), n
+        return stretched_law(np.arange(n) * dt, phase.s, (n - 1) * dt, dt, duration, settle, dtype=phase.s.dtype)
 
     return Primitive(
         name="gdmp",

@@ -19,6 +19,7 @@ from typing import Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from gdmp_jax.primitives._base import LawInputs, PhaseState, TimingLaw, phase_state
 
@@ -141,19 +142,25 @@ def temporal_coupling(params, task, tau_nominal, v_max=jnp.inf, a_max=jnp.inf, g
 
     tau_nominal = jnp.asarray(tau_nominal, task.start.dtype)
     alpha, beta = params.alpha, params.beta
+    # An infinite limit is left out of the law (statically: no inf * 0 in its gradient).
+    limit_a = not (np.ndim(a_max) == 0 and np.isinf(a_max))
+    limit_v = not (np.ndim(v_max) == 0 and np.isinf(v_max))
 
     def step(state, inputs: LawInputs, dt):
         tau = state.tau
         z = tau * inputs.ydot
         h = alpha * (beta * (task.goal - inputs.y) - z) + forcing(params, state.x, task)
-        a_n2 = (h @ h) / (tau**2 * a_max) ** 2
-        sigma = gamma_a * a_n2 / jnp.maximum(1.0 - a_n2, gamma_a * epsilon)
-        rate = gamma_nominal * (tau_nominal - tau) + tau * sigma
-        lo, hi = _norm_interval(z, h, tau, a_max)
-        at_speed = jnp.linalg.norm(inputs.ydot) >= v_max
-        zz = z @ z
-        speed_floor = jnp.where(at_speed & (zz > 1e-18), (z @ h) / jnp.where(zz > 1e-18, zz, 1.0), -jnp.inf)
-        lo = jnp.maximum(lo, speed_floor)
+        rate = gamma_nominal * (tau_nominal - tau)
+        lo, hi = -jnp.inf, jnp.inf
+        if limit_a:
+            a_n2 = (h @ h) / (tau**2 * a_max) ** 2
+            rate = rate + tau * gamma_a * a_n2 / jnp.maximum(1.0 - a_n2, gamma_a * epsilon)
+            lo, hi = _norm_interval(z, h, tau, a_max)
+        if limit_v:
+            at_speed = jnp.linalg.norm(inputs.ydot) >= v_max
+            zz = z @ z
+            speed_floor = jnp.where(at_speed & (zz > 1e-18), (z @ h) / jnp.where(zz > 1e-18, zz, 1.0), -jnp.inf)
+            lo = jnp.maximum(lo, speed_floor)
         rate = jnp.clip(rate, lo, jnp.maximum(lo, hi))
         new_tau = tau + dt * rate
         x = state.x * jnp.exp(-params.alpha_x * dt * 0.5 * (1.0 / tau + 1.0 / new_tau))
