@@ -1,0 +1,218 @@
+"""Fig. 9: the minimum-time problem under the task-space limits (25), GDMP against the DMPs
+the paper compares with (Sect. 5.1), every number measured from the trajectory each produced.
+
+- gdmp: the min-time phase of the arc-length path (``gdmp_jax.min_time``) gives T*.
+- dmp: the classical DMP time-scaled to T* (tau = T*).
+- tcdmp: the temporally coupled DMP with nominal duration T* and the same limits.
+- rdmp: the RDMP driven by the min-time law of its own time phase x (the same solver on its
+  path over x).
+- dmp_p: DMP*_p, its QP solved at T* with per-axis bounds. The box inside the ball of (25),
+  v / sqrt(3) and a / sqrt(3), is tried first; where that QP is infeasible at T* (it is on the
+  embedded demonstration) the authors' per-axis formulation with the same numbers, |y_i'| <= v
+  and |y_i''| <= a, is used, and the JSON says so (``dmp_p_bounds``).
+- aldmp: the arc-length DMP driven by the min-time law of its lambda.
+
+Each run lasts its law's duration plus 1 s at rest. T_f is the last time the trajectory is more
+than 2 mm from the goal; the ratios are the maxima of ||y'|| / v_max and ||y''|| / a_max; the
+path error is the distance of each point to the demonstrated path (the raw demonstration
+resampled every 1 mm, nearest point on its segments). The table of Fig. 9c is derived with the
+thresholds in ``THRESHOLDS``.
+
+Usage: python experiments/fig09_min_time_comparison.py [--demo FILE] [--delta D]
+       [--task-vmax V] [--task-amax A] [--out DIR]
+"""
+
+import argparse
+import json
+import os
+
+import jax.numpy as jnp
+import numpy as np
+from _common import machine, out_path
+
+import matplotlib
+
+from gdmp_jax import primitives as P
+from gdmp_jax.demos import make_demo
+from gdmp_jax.io import load_demo
+from gdmp_jax.min_time import limits, min_time_phase
+from gdmp_jax.primitives.timing import canonical, tabulated, temporal_coupling
+from gdmp_jax.sampling import spatial_sampling
+
+DT = 1e-3
+SETTLE = 1.0
+GOAL_RADIUS = 2e-3
+#: Fig. 9c: reproduction if the path error stays below 5 mm; constraints if both ratios are
+#: at most 1.02; optimal if T_f is within 2 % of T*.
+THRESHOLDS = {"path_max_m": 5e-3, "ratio": 1.02, "T_f_over_T_star": 1.02}
+
+
+def distance_to_polyline(points, poly, chunk=512):
+    """Distance of each point ``(n, 3)`` to the polyline ``(m, 3)`` (nearest point on a segment)."""
+    a, b = poly[:-1], poly[1:]
+    ab = b - a
+    denom = np.maximum(np.sum(ab * ab, axis=-1), 1e-18)
+    out = []
+    for start in range(0, len(points), chunk):
+        p = points[start : start + chunk, None]
+        u = np.clip(np.sum((p - a) * ab, axis=-1) / denom, 0.0, 1.0)
+        out.append(np.min(np.linalg.norm(p - (a + u[..., None] * ab), axis=-1), axis=1))
+    return np.concatenate(out)
+
+
+def min_time_law(path, lim):
+    """The min-time phase of ``path`` resampled on the DT grid, with SETTLE s at rest."""
+    plan = min_time_phase(path, lim)
+    T = float(plan.T_f)
+    n = int(np.ceil((T + SETTLE) / DT)) + 1
+    t = np.arange(n) * DT
+    s = np.interp(t, np.asarray(plan.t), np.asarray(plan.s))
+    sdot = np.interp(t, np.asarray(plan.t), np.asarray(plan.sdot), right=0.0)
+    sddot = np.interp(t, np.asarray(plan.t), np.asarray(plan.sddot), right=0.0)
+    return tabulated(s, sdot, sddot), n, T
+
+
+def run_methods(t, y, delta, v, a):
+    lim = limits(task_v=v, task_a=a)
+    fitted = {name: P.get(name).fit(t, y, **({"delta": delta} if name == "gdmp" else {}))
+              for name in ("gdmp", "dmp", "tcdmp", "rdmp", "aldmp")}
+    law, n, T_star = min_time_law(fitted["gdmp"].path, lim)
+    runs = {"gdmp": (law, n)}
+    steps = int(np.ceil((T_star + SETTLE) / DT)) + 1
+    dmp = fitted["dmp"]
+    runs["dmp"] = (canonical(T_star, dmp.alpha_x), steps)
+    task = P.get("tcdmp").demonstrated(fitted["tcdmp"])
+    runs["tcdmp"] = (temporal_coupling(fitted["tcdmp"], task, T_star, v_max=v, a_max=a), 4 * steps)
+    law, n, T_rdmp = min_time_law(fitted["rdmp"].path, lim)
+    runs["rdmp"] = (law, n)
+    law, n, T_aldmp = min_time_law(fitted["aldmp"].path, lim)
+    runs["aldmp"] = (law, n)
+    notes = {}
+    for norm_limits in (True, False):
+        try:
+            fitted["dmp_p"] = P.get("dmp_p").fit(t, y, duration=T_star, v_max=v, a_max=a, norm_limits=norm_limits)
+        except ValueError as exc:
+            notes["dmp_p_box_in_ball"] = str(exc)
+            continue
+        notes["dmp_p_bounds"] = "v/sqrt(3), a/sqrt(3) per axis" if norm_limits else "v, a per axis (box in the ball infeasible)"
+        runs["dmp_p"] = P.get("dmp_p").clock(fitted["dmp_p"], None, DT, None, SETTLE)
+        break
+    trajectories = {name: P.rollout(P.get(name), fitted[name], law, n, DT) for name, (law, n) in runs.items()}
+    return T_star, {"rdmp": T_rdmp, "aldmp": T_aldmp}, trajectories, notes
+
+
+def measure(traj, goal, v, a, polyline):
+    y = np.asarray(traj.y)
+    far = np.flatnonzero(np.linalg.norm(y - goal, axis=-1) > GOAL_RADIUS)
+    T_f = float(traj.t[far[-1] + 1]) if far.size and far[-1] + 1 < len(y) else float("inf") if far.size else 0.0
+    dist = distance_to_polyline(y[::5], polyline)
+    return {
+        "T_f": T_f,
+        "max_speed_ratio": float(np.max(np.linalg.norm(np.asarray(traj.ydot), axis=-1)) / v),
+        "max_acc_ratio": float(np.max(np.linalg.norm(np.asarray(traj.yddot), axis=-1)) / a),
+        "path_rms_m": float(np.sqrt(np.mean(dist**2))),
+        "path_max_m": float(np.max(dist)),
+    }
+
+
+def table(methods, T_star):
+    rows = {}
+    for name, m in methods.items():
+        rows[name] = {
+            "trajectory reproduction": m["path_max_m"] <= THRESHOLDS["path_max_m"],
+            "constraint satisfaction": max(m["max_speed_ratio"], m["max_acc_ratio"]) <= THRESHOLDS["ratio"],
+            "optimal execution (min T)": m["T_f"] <= THRESHOLDS["T_f_over_T_star"] * T_star,
+        }
+    return rows
+
+
+def plot(trajectories, demo_y, methods, rows, v, a, out_dir):
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    files = []
+    fig = plt.figure(figsize=(7, 6))
+    ax = fig.add_subplot(projection="3d")
+    ax.plot(*demo_y[::20].T, "k", lw=2, label="demonstration")
+    for name, tr in trajectories.items():
+        ax.plot(*np.asarray(tr.y).T, lw=1, label=name)
+    ax.set_box_aspect(np.ptp(demo_y, axis=0))
+    ax.set(xlabel="x [m]", ylabel="y [m]", zlabel="z [m]", title="Fig. 9a: paths under the limits (25)")
+    ax.legend(fontsize=7)
+    files.append(os.path.join(out_dir, "fig09a_paths.png"))
+    fig.savefig(files[-1], dpi=120)
+    plt.close(fig)
+
+    fig, axes = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
+    for name, tr in trajectories.items():
+        t = np.asarray(tr.t)
+        for ax, values in zip(axes, (tr.y, tr.ydot, tr.yddot)):
+            ax.plot(t, np.asarray(values)[:, 2], lw=1, label=name)
+    for ax, limit in zip(axes[1:], (v, a)):
+        ax.axhline(limit, color="r", ls="--", lw=0.8)
+        ax.axhline(-limit, color="r", ls="--", lw=0.8)
+    axes[0].set(ylabel="z [m]", title="Fig. 9b: z position, velocity, acceleration (limits dashed)")
+    axes[1].set(ylabel="z' [m/s]")
+    axes[2].set(ylabel="z'' [m/s^2]", xlabel="t [s]")
+    axes[0].legend(fontsize=7, ncol=3)
+    files.append(os.path.join(out_dir, "fig09b_z_profiles.png"))
+    fig.savefig(files[-1], dpi=120)
+    plt.close(fig)
+
+    columns = list(next(iter(rows.values())))
+    fig, ax = plt.subplots(figsize=(9, 0.5 + 0.4 * len(rows)))
+    ax.axis("off")
+    cells = [["yes" if rows[n][c] else "no" for c in columns] + [f"{methods[n]['T_f']:.2f}"] for n in rows]
+    tab = ax.table(cellText=cells, rowLabels=list(rows), colLabels=columns + ["T_f [s]"], loc="center")
+    tab.scale(1, 1.4)
+    ax.set_title("Fig. 9c (reproduction: path error <= 5 mm; constraints: ratios <= 1.02; optimal: T_f <= 1.02 T*)",
+                 fontsize=8)
+    files.append(os.path.join(out_dir, "fig09c_table.png"))
+    fig.savefig(files[-1], dpi=120, bbox_inches="tight")
+    plt.close(fig)
+    return files
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--demo", help="demonstration file (default: the embedded insertion demonstration)")
+    ap.add_argument("--delta", type=float, default=0.006, help="spatial period of the GDMP [m]")
+    ap.add_argument("--task-vmax", type=float, default=0.3, help="speed limit ||y'|| [m/s] (default 0.3)")
+    ap.add_argument("--task-amax", type=float, default=1.0, help="acceleration limit ||y''|| [m/s^2] (default 1.0)")
+    ap.add_argument("--out", default=out_path("fig09"), help="output folder")
+    args = ap.parse_args()
+    if args.demo:
+        t, y = load_demo(args.demo)
+        y = y[:, :3]
+    else:
+        demo = make_demo("insertion")
+        t, y = demo.t, demo.y
+    os.makedirs(args.out, exist_ok=True)
+    v, a = args.task_vmax, args.task_amax
+    T_star, solved, trajectories, notes = run_methods(t, y, args.delta, v, a)
+    fine = spatial_sampling(t, y, 1e-3, append_last=True)
+    polyline = np.asarray(fine.y)[: int(fine.count)]
+    goal = y[-1] if "gdmp" not in trajectories else np.asarray(trajectories["gdmp"].y[-1])
+    methods = {name: measure(tr, goal, v, a, polyline) for name, tr in trajectories.items()}
+    for name, T in solved.items():
+        methods[name]["T_min_time_law"] = T
+    rows = table(methods, T_star)
+    files = plot(trajectories, np.asarray(y), methods, rows, v, a, args.out)
+    result = {"T_star": T_star, "limits": {"task_vmax": v, "task_amax": a}, "thresholds": THRESHOLDS,
+              "methods": methods, "table": rows, "notes": notes, "figures": files, "machine": machine()}
+    path = os.path.join(args.out, "fig09.json")
+    with open(path + ".tmp", "w", encoding="utf-8") as fh:
+        json.dump(result, fh, indent=2)
+    os.replace(path + ".tmp", path)
+    print(f"T* = {T_star:.3f} s (v_max {v} m/s, a_max {a} m/s^2)")
+    print(f"{'method':<8}{'T_f [s]':>9}{'speed':>8}{'acc':>8}{'path rms':>10}{'path max':>10}")
+    for name, m in methods.items():
+        print(f"{name:<8}{m['T_f']:>9.3f}{m['max_speed_ratio']:>8.3f}{m['max_acc_ratio']:>8.3f}"
+              f"{1e3 * m['path_rms_m']:>8.2f}mm{1e3 * m['path_max_m']:>8.2f}mm")
+    for key, note in notes.items():
+        print(f"{key}: {note}")
+    print(f"wrote {path}")
+
+
+if __name__ == "__main__":
+    main()
