@@ -205,3 +205,28 @@ def test_dmp_p_keeps_its_bounds_and_reports_infeasible_ones(insertion_demo):
     assert float(jnp.max(jnp.linalg.norm(traj.ydot, axis=-1))) < 0.3 * 1.02
     with pytest.raises(ValueError, match="dmp_p: the QP of axis .* is infeasible for duration=0.5"):
         prim.fit(insertion_demo.t, insertion_demo.y, duration=0.5, v_max=0.3, a_max=1.2)
+
+
+def test_classical_dmp_equals_movement_primitives_with_its_conventions(insertion_demo):
+    """The peer (dfki-ric movement_primitives) learns by ridge regression, scales no forcing
+    term by (g - y0), picks widths from an overlap and alpha_z = -ln 0.01; its RK4 evaluates the
+    forcing term one step ahead (at t_{k+1}, t_{k+1} + dt/2, t_{k+2} for the step t_k -> t_{k+1}).
+    With its weights divided by (g - y0), its kernels and that one-step lead (our canonical
+    system started at x(dt)), our transformation system, canonical system and forcing term
+    reproduce its trajectory to 1e-7 m (measured 7.6e-9; the rest is our linear mid-step phase)."""
+    pytest.importorskip("pytransform3d")
+    mp = pytest.importorskip("movement_primitives.dmp")
+    from gdmp_jax.primitives.classical import DMPParams, smoothed_demo
+
+    t, y, _, _ = smoothed_demo(insertion_demo.t, insertion_demo.y, 0.02)
+    T = float(t[-1] - t[0])
+    peer = mp.DMP(n_dims=3, execution_time=T, dt=DT, n_weights_per_dim=50, int_dt=DT)
+    peer.imitate(t - t[0], y)
+    peer.configure(start_y=y[0], goal_y=y[-1])
+    _, y_peer = peer.open_loop(step_function="rk4")
+    ft = peer.forcing_term
+    params = DMPParams(*(jnp.asarray(v, dtype=float) for v in (
+        ft.weights_.T / (y[-1] - y[0]), ft.centers, ft.widths, y[0], y[-1], T, 25.0, 6.25, ft.alpha_z)))
+    law = canonical(T, ft.alpha_z)._replace(init=lambda: jnp.exp(-ft.alpha_z * DT / T))
+    ours = P.rollout(P.get("dmp"), params, law, len(y_peer), DT)
+    np.testing.assert_allclose(ours.y, y_peer, atol=1e-7)
