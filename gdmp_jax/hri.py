@@ -2,7 +2,8 @@
 
 One step of the loop (semi-implicit Euler, step ``dt``):
 
-1. the robot reports its hand position and velocity ``y_m, y_m'`` (:mod:`gdmp_jax.robots`);
+1. the robot reports its hand position and velocity ``y_m, y_m'`` (:mod:`gdmp_jax.robot`; every
+   robot receives its command through the delay ``t0`` and the low-pass ``tau``);
 2. the human pushes ``F_h = K_h (x_h - y_m) + B_h (x_h' - y_m') + tremor``, toward an
    intention ``x_h``: a fixed point (Fig. 11c, "stop at a point") or a point moving along the
    scaled path at a chosen speed (Fig. 11a, b);
@@ -42,7 +43,7 @@ from gdmp_jax.hermite import interpolate
 from gdmp_jax.path import GeometricPath
 from gdmp_jax.primitives._base import Reference, acceleration
 from gdmp_jax.primitives.timing import admittance_update
-from gdmp_jax.robot.tracking import TrackingRobot
+from gdmp_jax.robot.tracking import CommandPath
 
 __all__ = [
     "Admittance", "RobotParams", "Human", "TaskParams", "LoopParams", "LoopConfig", "LoopMetrics", "LoopRecord",
@@ -304,8 +305,9 @@ def simulate(
     path : GeometricPath. params : LoopParams of ONE loop (scalar fields, ``target (3,)``).
     config : LoopConfig (static). gains : TS gains (default alpha = 40, beta = 10).
     start, goal : the scaled task (default: the demonstrated one, eta = 1).
-    robot : a robot model (:mod:`gdmp_jax.robot`); default
-        ``TrackingRobot(config.max_delay, config.dt)`` (ideal, delayed or low-pass by ``params``).
+    robot : a robot model (:mod:`gdmp_jax.robot`; default the ideal robot). Every robot runs
+        behind :class:`~gdmp_jax.robot.tracking.CommandPath`: the GDMP output reaches it delayed by
+        ``params.robot.t0`` and low-passed by ``params.robot.tau`` (Sect. 7.2).
     remat : rematerialise the step in reverse mode (``jax.checkpoint``): gradients through long
         loops then store only the carry per step.
 
@@ -333,7 +335,7 @@ def simulate(
     tail_from = n_steps - n_steps // 4
     s_f = path.s_f
     s_goal = jnp.clip(task.s_stop, 1e-9, s_f)
-    robot = TrackingRobot(config.max_delay, config.dt) if robot is None else robot
+    robot = CommandPath(robot, config.max_delay, config.dt)
 
     table = scaled_path_table(path, eta, goal, config.path_knots)
 

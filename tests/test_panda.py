@@ -62,6 +62,25 @@ def test_mjx_panda_follows_the_guided_path(insertion_model):
     assert abs(float(out.cos_theta_rms) - float(ideal.cos_theta_rms)) < 0.05
 
 
+def test_the_delay_reaches_the_mjx_panda_as_it_reaches_the_ideal_robot(insertion_model):
+    """t0 = 30 ms on the command path: the Panda's metrics change, in the same direction and by
+    a similar amount as those of the ideal robot behind the same delay line (measured: the mean
+    tracking error grows by 4.5 mm on the Panda and 4.4 mm on the ideal robot)."""
+    path = insertion_model.path
+    q0, _ = inverse_kinematics(path.start[None])
+    robot = PandaRobot(1e-3, q0[0])
+    params = loop_params(path, m=2.0, b=17.0, t0=jnp.array([0.0, 0.03]), k_h=300.0, b_h=10.0, speed=0.15, s_stop=0.3)
+    config = LoopConfig(duration=1.5)
+    panda = jax.jit(jax.vmap(lambda p: simulate(path, p, config, robot=robot)._replace(trajectory=None)))(params)
+    ideal = jax.vmap(lambda p: simulate(path, p, config)._replace(trajectory=None))(params)
+    grow_panda = float(panda.tracking_error[1] - panda.tracking_error[0])
+    grow_ideal = float(ideal.tracking_error[1] - ideal.tracking_error[0])
+    assert 0.5 * grow_ideal < grow_panda < 2.0 * grow_ideal
+    for out in (panda, ideal):
+        assert float(out.passivity_residual[1]) > float(out.passivity_residual[0])
+        assert float(out.sdot_rmsd[1]) > float(out.sdot_rmsd[0])
+
+
 def test_joint_path_reproduces_the_task_path(insertion_model):
     from gdmp_jax.path import evaluate
     from gdmp_jax.robot.panda import fit_joint_path

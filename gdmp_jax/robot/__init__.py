@@ -1,5 +1,5 @@
-"""Robots that track the GDMP: ideal / delayed / low-pass tracking, and the Panda in MJX."""
+"""Robots of the co-manipulation loop: the command path (delay, low-pass), the ideal robot, the Panda."""
 
-from gdmp_jax.robot.tracking import TrackingRobot
+from gdmp_jax.robot.tracking import CommandPath, IdealRobot
 
-__all__ = ["TrackingRobot"]
+__all__ = ["CommandPath", "IdealRobot"]

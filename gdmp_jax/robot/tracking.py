@@ -1,13 +1,15 @@
-"""Robot models that track the GDMP output ``y(t)``, one interface for all.
+"""The command path in front of every robot, and the ideal robot.
 
 A robot has ``init(y0, params) -> state``, ``output(state, params) -> (y_m, y_m')`` and
 ``step(state, params, y, y', F_h) -> state``; ``params`` is the loop's
-:class:`~gdmp_jax.hri.LoopParams` (its ``robot`` group: ``t0`` and ``tau``), so every robot parameter
-is an array and vmaps.
+:class:`~gdmp_jax.hri.LoopParams`, so every robot parameter is an array and vmaps.
 
-:class:`TrackingRobot` is ideal tracking (``t0 = tau = 0``), a pure delay ``t0`` (a ring buffer
-in the scan carry, whole steps), a first-order low-pass ``tau`` (exact discretisation), or
-the delay followed by the low-pass. The MuJoCo Panda in MJX is :class:`gdmp_jax.robot.panda.PandaRobot`.
+The delay ``t0`` and the low-pass ``tau`` of Sect. 7.2 are not part of any robot: they sit on
+its command path. :class:`CommandPath` composes a delay line (a ring buffer in the scan carry,
+whole steps) followed by a first-order low-pass (exact discretisation) in front of any robot,
+reading ``params.robot``; :func:`gdmp_jax.hri.simulate` wraps every robot in it. The robots
+behind it are :class:`IdealRobot` (the hand is exactly the command) and the MuJoCo Panda in MJX,
+:class:`gdmp_jax.robot.panda.PandaRobot`.
 """
 
 from __future__ import annotations
@@ -17,39 +19,61 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-__all__ = ["TrackingState", "TrackingRobot"]
+__all__ = ["IdealRobot", "CommandState", "CommandPath"]
 
 
-class TrackingState(NamedTuple):
-    """Delay-line buffers ``y, v (capacity, 3)``, the write ``index`` and the hand ``y_m, v_m (3,)``."""
+class IdealRobot:
+    """Perfect tracking: the hand is the command it last received, ``(y, y')`` (ignores ``F_h``)."""
+
+    def init(self, y0, params):
+        return y0, jnp.zeros_like(y0)
+
+    def output(self, state, params):
+        return state
+
+    def step(self, state, params, y, ydot, force):
+        return y, ydot
+
+
+class CommandState(NamedTuple):
+    """Delay-line buffers ``y, v (capacity, 3)``, the write ``index``, the filtered command
+    ``y_c, v_c (3,)`` and the state of the robot behind."""
 
     y: jax.Array
     v: jax.Array
     index: jax.Array
-    y_m: jax.Array
-    v_m: jax.Array
+    y_c: jax.Array
+    v_c: jax.Array
+    inner: object
 
 
-class TrackingRobot:
-    """Delay line of capacity ``max_delay`` followed by a first-order low-pass (ignores ``F_h``).
+class CommandPath:
+    """A delay line of capacity ``max_delay`` and a first-order low-pass in front of ``robot``.
+
+    The command ``(y, y')`` is delayed by ``round(t0 / dt)`` steps, then filtered with time
+    constant ``tau`` (``tau = 0``: no filter; the filtered velocity is then the delayed one, else
+    the filter's finite difference), then sent to ``robot``.
 
     Parameters
     ----------
+    robot : the robot behind (default :class:`IdealRobot`).
     max_delay : largest delay any loop of the batch uses [s] (static: sets the buffer size).
     dt : step [s].
     """
 
-    def __init__(self, max_delay: float, dt: float):
+    def __init__(self, robot=None, max_delay: float = 0.05, dt: float = 1e-3):
+        self.robot = IdealRobot() if robot is None else robot
         self.dt = dt
         self.capacity = int(round(max_delay / dt)) + 1
 
     def init(self, y0, params):
         buf = jnp.broadcast_to(y0, (self.capacity, 3))
-        zeros = jnp.zeros_like(buf)
-        return TrackingState(y=buf, v=zeros, index=jnp.int32(0), y_m=y0, v_m=jnp.zeros_like(y0))
+        zero = jnp.zeros_like(y0)
+        return CommandState(y=buf, v=jnp.zeros_like(buf), index=jnp.int32(0), y_c=y0, v_c=zero,
+                            inner=self.robot.init(y0, params))
 
     def output(self, state, params):
-        return state.y_m, state.v_m
+        return self.robot.output(state.inner, params)
 
     def step(self, state, params, y, ydot, force):
         index = (state.index + 1) % self.capacity
@@ -57,8 +81,10 @@ class TrackingRobot:
         buf_v = state.v.at[index].set(ydot)
         lag = jnp.round(params.robot.t0 / self.dt).astype(jnp.int32)
         delayed_y, delayed_v = buf_y[(index - lag) % self.capacity], buf_v[(index - lag) % self.capacity]
-        has_filter = params.robot.tau > 0
-        gain = jnp.where(has_filter, -jnp.expm1(-self.dt / jnp.where(has_filter, params.robot.tau, 1.0)), 1.0)
-        y_m = state.y_m + gain * (delayed_y - state.y_m)
-        v_m = jnp.where(has_filter, (y_m - state.y_m) / self.dt, delayed_v)
-        return TrackingState(y=buf_y, v=buf_v, index=index, y_m=y_m, v_m=v_m)
+        tau = params.robot.tau
+        has_filter = tau > 0
+        gain = jnp.where(has_filter, -jnp.expm1(-self.dt / jnp.where(has_filter, tau, 1.0)), 1.0)
+        y_c = state.y_c + gain * (delayed_y - state.y_c)
+        v_c = jnp.where(has_filter, (y_c - state.y_c) / self.dt, delayed_v)
+        inner = self.robot.step(state.inner, params, y_c, v_c, force)
+        return CommandState(y=buf_y, v=buf_v, index=index, y_c=y_c, v_c=v_c, inner=inner)
