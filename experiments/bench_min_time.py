@@ -1,6 +1,7 @@
-"""Benchmark: the min-time phase (optax L-BFGS) against TOPP-RA and CasADi/IPOPT.
+"""Benchmark: the min-time phase (exact reachability and optax L-BFGS) against TOPP-RA and CasADi/IPOPT.
 
 Usage: python experiments/bench_min_time.py [--batch N] [--sequential 16] [--float32]
+       [--method auto|exact|gradient] [--n-intervals 2000]
        [--linesearch auto|zoom|parallel] [--memory 10]
        [--iterations 40,40,60,100,100] [--trial-steps 4,2,1,0.25]
 
@@ -9,7 +10,8 @@ Problems, on the embedded insertion demonstration with the Panda joint path q*(s
 - ``phase+joints+jerk``: the limits (24) with a jerk limit and (26) (IPOPT only: TOPP-RA has
   no jerk limits).
 One at a time: wall time after compilation and T_f of each solver, with TOPP-RA on a 4,000-
-interval grid and IPOPT on 1,000 intervals as the accuracy references. Batch: ``--batch``
+interval grid and IPOPT on 1,000 intervals as the accuracy references; for ``joints`` also the
+exact method (``gdmp_jax.topp``) and TOPP-RA on the same 2,000 and 8,000 intervals. Batch: ``--batch``
 ``joints`` problems with the joint limits scaled by random factors in [0.5, 1.5], solved as one
 vmapped call, against TOPP-RA's sequential throughput (``--sequential`` of the same problems
 solved one after another). The peers run only where the ``compare`` extra is installed; on a
@@ -60,6 +62,9 @@ def main() -> None:
     parser.add_argument("--float32", action="store_true", help="solve in float32 (default float64)")
     parser.add_argument("--lanes", type=int, default=None, help="problems per vmapped call (default: min_time_phase's)")
     parser.add_argument("--skip-single", action="store_true", help="only the batch")
+    parser.add_argument("--method", default="auto", choices=("auto", "exact", "gradient"),
+                        help="the batch's solver (auto: exact, as the joint problem has no jerk limit)")
+    parser.add_argument("--n-intervals", type=int, default=2000, help="grid of the exact method in the batch")
     parser.add_argument("--linesearch", default="auto", choices=("auto", "zoom", "parallel"),
                         help="the batch's line search (Schedule.linesearch; auto = parallel when vmapped)")
     parser.add_argument("--memory", type=int, default=Schedule().memory, help="L-BFGS memory of the batch")
@@ -81,7 +86,7 @@ def main() -> None:
 
     for name, kwargs in ({} if args.skip_single else PROBLEMS).items():
         lim = limits(**kwargs)
-        solve = lambda: min_time_phase(path, lim, joint_path=joints).T_f.block_until_ready()  # noqa: E731
+        solve = lambda: min_time_phase(path, lim, joint_path=joints, method="gradient").T_f.block_until_ready()  # noqa: E731
         _, compile_and_run = timed(solve)
         ours = float(solve())
         entry = {"ours": {"T_f": ours, "wall_s": best_time(solve, 2), "first_call_s": compile_and_run}}
@@ -98,6 +103,26 @@ def main() -> None:
                 reference = T
             entry["ours_vs_reference"] = ours / reference - 1
             entry["ours_vs_ipopt_358_wall"] = entry["ours"]["wall_s"] / entry["ipopt_358"]["wall_s"]
+        if np.isfinite(lim.sdddot):  # the jerk-limited solve started from the exact second-order one
+            warm = lambda: min_time_phase(path, lim, joint_path=joints, method="gradient",  # noqa: E731
+                                          schedule=Schedule(warm_start=True)).T_f.block_until_ready()
+            _, first = timed(warm)
+            entry["ours_warm_start"] = {"T_f": float(warm()), "wall_s": best_time(warm, 2), "first_call_s": first,
+                                        "lbfgs_steps": Schedule().stages_per_level * Schedule().iterations[-1],
+                                        "lbfgs_steps_cold": Schedule().stages_per_level * sum(Schedule().iterations)}
+        if np.isinf(lim.sdddot):
+            for n in (2000, 8000):
+                exact = lambda: min_time_phase(path, lim, joint_path=joints, method="exact",  # noqa: E731
+                                               n_intervals=n).T_f.block_until_ready()
+                _, first = timed(exact)
+                entry[f"exact_{n}"] = {"T_f": float(exact()), "wall_s": best_time(exact, 5), "first_call_s": first}
+                if ref is not None:
+                    grid = lambda: ref.toppra_min_time(model.path.s_f, lim, joint_path=model.joints, n_grid=n)  # noqa: E731
+                    grid()  # warm-up
+                    T, _ = timed(grid)
+                    entry[f"toppra_{n}"] = {"T_f": T, "wall_s": best_time(grid, 5)}
+                    entry[f"exact_{n}_vs_toppra_{n}"] = {"T_f": entry[f"exact_{n}"]["T_f"] / T - 1,
+                                                         "speedup": entry[f"toppra_{n}"]["wall_s"] / entry[f"exact_{n}"]["wall_s"]}
         report["single"][name] = entry
         print(name, {k: v for k, v in entry.items()})
 
@@ -107,26 +132,29 @@ def main() -> None:
     trial_steps = tuple(float(x) for x in args.trial_steps.split(","))
     iterations = tuple(int(x) for x in args.iterations.split(","))
     schedule = Schedule(linesearch=args.linesearch, memory=args.memory, trial_steps=trial_steps, iterations=iterations)
-    solve = lambda: min_time_phase(path, lim, joint_path=joints, lanes=args.lanes,  # noqa: E731
-                                   schedule=schedule).T_f.block_until_ready()
+    solve = lambda: min_time_phase(path, lim, joint_path=joints, lanes=args.lanes, method=args.method,  # noqa: E731
+                                   n_intervals=args.n_intervals, schedule=schedule).T_f.block_until_ready()
     T_batch, compile_and_run = timed(solve)
     wall = best_time(solve, 2)
-    report["batch"] = {"problems": batch, "lanes": args.lanes, "linesearch": args.linesearch, "memory": args.memory,
+    report["batch"] = {"problems": batch, "method": args.method, "n_intervals": args.n_intervals,
+                       "lanes": args.lanes, "linesearch": args.linesearch, "memory": args.memory,
                        "trial_steps": trial_steps, "iterations": iterations,
                        "wall_s": wall, "first_call_s": compile_and_run, "problems_per_s": batch / wall,
                        "T_f_mean": float(np.mean(T_batch)), "T_f_first": np.asarray(T_batch)[:16].tolist()}
     if ref is not None:
         k = min(args.sequential, batch)
-        toppra = lambda i: ref.toppra_min_time(  # noqa: E731
-            model.path.s_f, limits(joint_v=factors[i, 0] * QDOT_MAX, joint_a=factors[i, 1] * QDDOT_MAX),
-            joint_path=model.joints, n_grid=1000)
-        toppra(0)  # warm-up: the joint path's first evaluation on TOPP-RA's grid compiles
-        start = time.perf_counter()
-        T_ref = [toppra(i) for i in range(k)]
-        seq = time.perf_counter() - start
-        report["batch"]["toppra_1000_sequential_problems_per_s"] = k / seq
-        report["batch"]["throughput_ratio"] = (batch / wall) / (k / seq)
-        report["batch"]["max_relative_T_difference"] = float(np.max(np.abs(np.asarray(T_batch)[:k] / np.asarray(T_ref) - 1)))
+        for n_grid in (1000, 2000):
+            toppra = lambda i: ref.toppra_min_time(  # noqa: E731
+                model.path.s_f, limits(joint_v=factors[i, 0] * QDOT_MAX, joint_a=factors[i, 1] * QDDOT_MAX),
+                joint_path=model.joints, n_grid=n_grid)
+            toppra(0)  # warm-up: the joint path's first evaluation on TOPP-RA's grid compiles
+            start = time.perf_counter()
+            T_ref = [toppra(i) for i in range(k)]
+            seq = time.perf_counter() - start
+            report["batch"][f"toppra_{n_grid}_sequential_problems_per_s"] = k / seq
+            report["batch"][f"throughput_ratio_vs_toppra_{n_grid}"] = (batch / wall) / (k / seq)
+            report["batch"][f"max_relative_T_difference_vs_toppra_{n_grid}"] = float(
+                np.max(np.abs(np.asarray(T_batch)[:k] / np.asarray(T_ref) - 1)))
     print("batch", report["batch"])
     tag = "gpu" if gpu else "cpu"
     write_json(f"bench_min_time_{tag}{'_f32' if args.float32 else ''}_{batch}.json", report)

@@ -1,4 +1,4 @@
-"""Minimum-time phase (Sect. 5, eq. 23-26) by gradient descent with optax.
+"""Minimum-time phase (Sect. 5, eq. 23-26): exact by reachability without jerk, else by gradient descent with optax.
 
 Formulation
 -----------
@@ -50,7 +50,10 @@ from gdmp_jax.hermite import HermiteTable, hermite_table, interpolate
 from gdmp_jax.path import GeometricPath, evaluate
 from gdmp_jax.phase import Phase
 
-__all__ = ["CONSTRAINTS", "Limits", "MinTimePhase", "Schedule", "binding", "limits", "min_time_phase", "phase_ratios"]
+__all__ = [
+    "CONSTRAINTS", "Limits", "MinTimePhase", "Schedule", "binding", "derivative_ratios", "limits", "min_time_phase",
+    "phase_ratios",
+]
 
 CONSTRAINTS = ("sdot", "sddot", "sdddot", "task_v", "task_a", "joint_v", "joint_a")
 
@@ -89,7 +92,9 @@ class Schedule(NamedTuple):
     ``"zoom"`` (optax's, about 1.2 trials a step), ``"parallel"`` (the values at ``trial_steps``
     times the last accepted step size at once, then one gradient; no ``while`` loop: for
     vmapped batches, see :func:`_minimise`) or ``"auto"`` (parallel for a vmapped batch, zoom
-    for a single problem).
+    for a single problem). ``warm_start`` (jerk-limited problems): start on the finest level
+    from the exact second-order solution without the jerk limit (:mod:`gdmp_jax.topp`), running
+    only the last level's stages from ``temperature_warm`` down, instead of all levels from zero.
     """
 
     levels: int = 5
@@ -101,6 +106,8 @@ class Schedule(NamedTuple):
     knots: int = 1024
     linesearch: str = "auto"
     trial_steps: tuple[float, ...] = (4.0, 2.0, 1.0, 0.25)
+    warm_start: bool = False
+    temperature_warm: float = 1e-3
 
 
 class MinTimePhase(NamedTuple):
@@ -359,14 +366,19 @@ def _solve_single(path, eta, joint_path, lim, active, degree, n_cells, oversampl
     temperatures = np.geomspace(schedule.temperature_start, schedule.temperature_end,
                                 schedule.levels * schedule.stages_per_level).reshape(schedule.levels, -1)
     theta = jnp.zeros(n_cells // 2 ** (schedule.levels - 1) - degree, dtype)
+    levels = enumerate(temperatures)
+    if schedule.warm_start:
+        theta = _warm_theta(path, eta, joint_path, lim, active, degree, n_cells)
+        warm = np.geomspace(schedule.temperature_warm, schedule.temperature_end, schedule.stages_per_level)
+        levels = [(schedule.levels - 1, warm)]
     task = "task_v" in active or "task_a" in active
     joint_path = joint_path if "joint_v" in active or "joint_a" in active else None
     table = _path_table(path, eta, joint_path, schedule.knots, task)
     problem = (path.s_f, path.weights.shape[-1] if task else 0, lim, active, degree, oversample)
     interpolated = lambda s: jnp.split(interpolate(table, s), 2, axis=-1)  # noqa: E731
     required = lambda x: _log_required(_squared_ratios(x, interpolated, *problem))  # noqa: E731
-    for level, level_temperatures in enumerate(temperatures):
-        if level:
+    for level, level_temperatures in levels:
+        if level and not schedule.warm_start:
             theta = _subdivide(theta, degree)
         iterations = schedule.iterations[level]
         stage = lambda x, eps: (_minimise(x, required, eps, iterations, schedule.memory,  # noqa: E731
@@ -380,6 +392,21 @@ def _solve_single(path, eta, joint_path, lim, active, degree, n_cells, oversampl
     t = T_f * jnp.linspace(0.0, 1.0, s.shape[0], dtype=dtype)
     return MinTimePhase(t=t, s=s, sdot=a1 / T_f, sddot=a2 / T_f**2, sdddot=a3 / T_f**3, T_f=T_f, ratios=ratios,
                         max_ratio=jnp.max(ratios))
+
+
+def _warm_theta(path, eta, joint_path, lim, active, degree: int, n_cells: int, n_intervals: int = 2000):
+    """The finest level's ``theta`` from the exact solution of the problem without its jerk limit:
+    ``v(tau) = T ds/dt`` at the control points' Greville abscissae ``(j + 1/2 - degree/2) / n_cells``."""
+    from gdmp_jax.topp import evaluate_at, topp
+
+    second_order = tuple(name for name in active if name != "sdddot")
+    solution = topp(path, lim, eta, joint_path if "joint_v" in active or "joint_a" in active else None,
+                    n_intervals, second_order)
+    j = jnp.arange(degree, n_cells, dtype=path.weights.dtype)
+    tau = jnp.clip((j + 0.5 - 0.5 * degree) / n_cells, 0.0, 1.0)
+    _, sdot, _ = evaluate_at(solution, tau * solution.T_f)
+    v = solution.T_f * sdot
+    return jnp.log(jnp.maximum(v, 1e-6 * jnp.max(v)))
 
 
 @functools.partial(jax.jit, static_argnames=("active", "degree", "n_cells", "oversample", "schedule", "batch_dims",
@@ -425,8 +452,16 @@ def _solve_in_chunks(problem, batch_shape, lanes: int, shared, **static):
 
 def min_time_phase(path: GeometricPath, lim: Limits, eta=None, joint_path: GeometricPath | None = None,
                    n_cells: int = 512, oversample: int = 2, degree: int | None = None,
-                   schedule: Schedule = Schedule(), lanes: int | None = None) -> MinTimePhase:
+                   schedule: Schedule = Schedule(), lanes: int | None = None, method: str = "auto",
+                   n_intervals: int = 2000) -> MinTimePhase:
     """Minimum-time rest-to-rest phase along ``path`` under the limits (eq. 23-26).
+
+    ``method="exact"`` solves the second-order problem (no jerk limit) exactly by reachability
+    (:mod:`gdmp_jax.topp`, on ``n_intervals`` intervals of ``s``); ``"gradient"`` runs the optax
+    solver of this module (any limits, the jerk included); ``"auto"`` (default) takes the exact
+    method when no jerk limit is set (traced: when ``degree=1``), else the gradient one. With the
+    exact method the output is sampled uniformly in time on ``n_cells * oversample + 1`` points,
+    ``sddot`` is piecewise constant and ``sdddot`` is reported as 0 (the jerk is impulsive).
 
     Parameters
     ----------
@@ -477,6 +512,13 @@ def min_time_phase(path: GeometricPath, lim: Limits, eta=None, joint_path: Geome
             raise ValueError("a jerk limit (sdddot) needs degree=2: with degree=1 sddot jumps")
     elif degree is None:
         raise ValueError("degree must be given when min_time_phase is traced (1 without a jerk limit, 2 with one)")
+    if method not in ("auto", "exact", "gradient"):
+        raise ValueError(f"method must be 'auto', 'exact' or 'gradient', got {method!r}")
+    if method == "exact" and degree == 2:
+        raise ValueError("method='exact' takes no jerk limit (sdddot): use method='gradient' or 'auto'")
+    exact = method == "exact" or (method == "auto" and degree == 1)
+    if exact and (int(n_intervals) != n_intervals or n_intervals < 2):
+        raise ValueError(f"n_intervals must be an integer >= 2, got {n_intervals}")
     if degree not in (1, 2):
         raise ValueError(f"degree must be 1 or 2, got {degree}")
     coarsest = n_cells / 2 ** (schedule.levels - 1)
@@ -503,11 +545,38 @@ def min_time_phase(path: GeometricPath, lim: Limits, eta=None, joint_path: Geome
     shared = (path.weights.ndim == 2, False, joint_path is None or joint_path.weights.ndim == 2, False)
     static = {"active": _active_groups(lim, joint_path is not None, concrete), "degree": degree, "n_cells": n_cells,
               "oversample": oversample, "schedule": schedule}
+    if exact:
+        return _exact(path, eta, joint_path, lim, batch_shape, shared, static["active"], int(n_intervals),
+                      n_cells * oversample + 1)
     if lanes is None:
         lanes = 1 if jax.default_backend() == "cpu" else max(1, int(np.prod(batch_shape)))
     if concrete and batch_shape and lanes < int(np.prod(batch_shape)):
         return _solve_in_chunks((path, eta, joint_path, lim), tuple(batch_shape), lanes, shared, **static)
     return _solve(path, eta, joint_path, lim, batch_dims=len(batch_shape), shared=shared, **static)
+
+
+def _exact(path, eta, joint_path, lim, batch_shape, shared, active, n_intervals: int, n_samples: int) -> MinTimePhase:
+    """:func:`gdmp_jax.topp.topp` over the batch (one ``vmap``), sampled uniformly in time."""
+    return _exact_jit(path, eta, joint_path, lim, batch_dims=len(batch_shape), shared=shared, active=active,
+                      n_intervals=n_intervals, n_samples=n_samples)
+
+
+@functools.partial(jax.jit, static_argnames=("batch_dims", "shared", "active", "n_intervals", "n_samples"))
+def _exact_jit(path, eta, joint_path, lim, batch_dims, shared, active, n_intervals, n_samples):
+    from gdmp_jax.topp import sample_uniform, topp
+
+    def single(path_, eta_, joint_path_, lim_):
+        solution = topp(path_, lim_, eta_, joint_path_, n_intervals, active)
+        t, s, sdot, sddot = sample_uniform(solution, n_samples)
+        sdddot = jnp.zeros_like(sddot)
+        ratios = derivative_ratios(s, sdot, sddot, sdddot, path_, lim_, eta_, joint_path_)
+        return MinTimePhase(t=t, s=s, sdot=sdot, sddot=sddot, sdddot=sdddot, T_f=solution.T_f, ratios=ratios,
+                            max_ratio=jnp.max(ratios))
+
+    fn = single
+    for _ in range(batch_dims):
+        fn = jax.vmap(fn, in_axes=tuple(None if sh else 0 for sh in shared))
+    return fn(path, eta, joint_path, lim)
 
 
 def _active_groups(lim: Limits, has_joint_path: bool, concrete: bool) -> tuple[str, ...]:
@@ -524,6 +593,30 @@ def _active_groups(lim: Limits, has_joint_path: bool, concrete: bool) -> tuple[s
 
 def _broadcast(x, batch_shape, core_ndim: int):
     return jnp.broadcast_to(x, batch_shape + jnp.shape(x)[jnp.ndim(x) - core_ndim:])
+
+
+def derivative_ratios(s, sdot, sddot, sdddot, path: GeometricPath, lim: Limits, eta=None,
+                      joint_path: GeometricPath | None = None):
+    """(M, 7) ratio of every constraint group to its limit for a phase given with its derivatives.
+
+    Parameters
+    ----------
+    s, sdot, sddot, sdddot : (M,) the phase and its time derivatives. Other arguments as
+    :func:`min_time_phase` (one problem). Groups without a joint path read 0.
+    """
+    eta = jnp.ones(path.weights.shape[-1], s.dtype) if eta is None else jnp.asarray(eta, s.dtype)
+    _, dy, ddy = evaluate(path, s, order=2)
+    dy, ddy = eta * dy, eta * ddy
+    cols = [jnp.abs(sdot) / lim.sdot, jnp.abs(sddot) / lim.sddot, jnp.abs(sdddot) / lim.sdddot,
+            jnp.linalg.norm(dy * sdot[:, None], axis=-1) / lim.task_v,
+            jnp.linalg.norm(ddy * sdot[:, None] ** 2 + dy * sddot[:, None], axis=-1) / lim.task_a]
+    if joint_path is None:
+        cols += [jnp.zeros_like(sdot)] * 2
+    else:
+        _, dq, ddq = evaluate(joint_path, s, order=2)
+        cols += [jnp.max(jnp.abs(dq * sdot[:, None]) / lim.joint_v, -1),
+                 jnp.max(jnp.abs(ddq * sdot[:, None] ** 2 + dq * sddot[:, None]) / lim.joint_a, -1)]
+    return jnp.stack(cols, -1)
 
 
 def phase_ratios(t, s, path: GeometricPath, lim: Limits, eta=None, joint_path: GeometricPath | None = None):
@@ -546,20 +639,9 @@ def phase_ratios(t, s, path: GeometricPath, lim: Limits, eta=None, joint_path: G
     sd = (s[3:-1] - s[1:-3]) / (2 * dt)
     sdd = (s[3:-1] - 2 * s[2:-2] + s[1:-3]) / dt**2
     sddd = (s[4:] - 2 * s[3:-1] + 2 * s[1:-3] - s[:-4]) / (2 * dt**3)
-    mid = s[2:-2]
-    eta = np.ones(path.weights.shape[-1]) if eta is None else np.asarray(eta)
-    _, dy, ddy = (np.asarray(x) for x in evaluate(path, jnp.asarray(mid), order=2))
-    dy, ddy = eta * dy, eta * ddy
-    cols = [np.abs(sd) / lim.sdot, np.abs(sdd) / lim.sddot, np.abs(sddd) / lim.sdddot,
-            np.linalg.norm(dy * sd[:, None], axis=-1) / lim.task_v,
-            np.linalg.norm(ddy * sd[:, None] ** 2 + dy * sdd[:, None], axis=-1) / lim.task_a]
-    if joint_path is None:
-        cols += [np.zeros_like(sd)] * 2
-    else:
-        _, dq, ddq = (np.asarray(x) for x in evaluate(joint_path, jnp.asarray(mid), order=2))
-        cols += [np.max(np.abs(dq * sd[:, None]) / np.asarray(lim.joint_v), -1),
-                 np.max(np.abs(ddq * sd[:, None] ** 2 + dq * sdd[:, None]) / np.asarray(lim.joint_a), -1)]
-    return np.stack([np.asarray(c, float) for c in cols], -1)
+    lim = Limits(*(jnp.asarray(x, float) for x in lim))
+    ratios = derivative_ratios(*(jnp.asarray(x) for x in (s[2:-2], sd, sdd, sddd)), path, lim, eta, joint_path)
+    return np.asarray(ratios, float)
 
 
 def binding(result: MinTimePhase, threshold: float = 0.99) -> dict:

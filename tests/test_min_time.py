@@ -1,4 +1,5 @@
-"""Minimum-time phase (eq. 23-26) against the S-curve closed form, TOPP-RA and CasADi/IPOPT.
+"""The gradient (optax) minimum-time solver (eq. 23-26, ``method="gradient"``) against the S-curve
+closed form, TOPP-RA and CasADi/IPOPT (the exact second-order method: tests/test_topp.py).
 
 Tolerances: the issue's 0.5 % on the duration. Feasibility is checked by finite differences of
 the returned s(t) alone (``phase_ratios``), on the planner's output grid: those differences are
@@ -68,7 +69,7 @@ def test_straight_lines_reach_the_s_curve_closed_form(jerk, linesearch):
     lim = limits(sdot=v, sddot=a, sdddot=j)
     # one batched solve over paths and limits: one problem per call (zoom line search) or all
     # six vmapped side by side (the parallel line search that vmapped batches take)
-    out = min_time_phase(paths, lim, lanes=1 if linesearch == "zoom" else n)
+    out = min_time_phase(paths, lim, lanes=1 if linesearch == "zoom" else n, method="gradient")
     s_f = np.asarray(paths.s_f)
     expected = np.array([s_curve_duration(*args) for args in zip(s_f, v, a, j)])
     if jerk:
@@ -128,7 +129,7 @@ def test_curved_task_path_with_box_limits_matches_toppra():
     demo = make_demo("curve", seed=0)
     path = fit_model(demo.t, demo.y, 0.006).path
     lim = limits(sdot=0.4, joint_v=[0.3, 0.25, 0.3], joint_a=[1.0, 0.8, 1.5], n_joints=3)
-    ours = min_time_phase(path, lim, joint_path=path)  # per-axis limits on the task path itself
+    ours = min_time_phase(path, lim, joint_path=path, method="gradient")  # per-axis limits on the task path itself
     reference = toppra_min_time(path.s_f, lim, joint_path=path, n_grid=4000)
     assert abs(float(ours.T_f) / reference - 1) < 0.005, (float(ours.T_f), reference)
     assert phase_ratios(ours.t, ours.s, path, lim, joint_path=path).max() <= FEASIBLE
@@ -140,7 +141,7 @@ def test_panda_joint_path_matches_toppra(insertion_model, insertion_joint_path):
 
     path, joints = insertion_model.path, insertion_joint_path
     lim = limits(joint_v=QDOT_MAX, joint_a=QDDOT_MAX)
-    ours = min_time_phase(path, lim, joint_path=joints)
+    ours = min_time_phase(path, lim, joint_path=joints, method="gradient")
     reference = toppra_min_time(path.s_f, lim, joint_path=joints, n_grid=4000)
     assert abs(float(ours.T_f) / reference - 1) < 0.005, (float(ours.T_f), reference)
     ratios = phase_ratios(ours.t, ours.s, path, lim, joint_path=joints)
@@ -171,18 +172,19 @@ def test_batched_solve_equals_single_solves(insertion_model):
     path = insertion_model.path
     schedule = Schedule(levels=3, stages_per_level=2, iterations=60)
     lim = limits(task_v=[0.3, 0.6, 0.45], task_a=[1.0, 3.0, 2.0])
-    one_by_one = min_time_phase(path, lim, n_cells=64, schedule=schedule, lanes=1)
-    vmapped = min_time_phase(path, lim, n_cells=64, schedule=schedule, lanes=2)  # two calls, the second padded
+    one_by_one = min_time_phase(path, lim, n_cells=64, schedule=schedule, lanes=1, method="gradient")
+    vmapped = min_time_phase(path, lim, n_cells=64, schedule=schedule, lanes=2, method="gradient")  # two calls, the second padded
     assert vmapped.ratios.shape == (3, 64 * 2 + 1, 7)
     for i in range(3):
-        one = min_time_phase(path, limits(task_v=lim.task_v[i], task_a=lim.task_a[i]), n_cells=64, schedule=schedule)
+        one = min_time_phase(path, limits(task_v=lim.task_v[i], task_a=lim.task_a[i]), n_cells=64, schedule=schedule,
+                             method="gradient")
         np.testing.assert_allclose(np.asarray(one_by_one.T_f[i]), np.asarray(one.T_f), rtol=1e-12)
         # vmap rounds reductions differently, and L-BFGS amplifies that up to the solver's tolerance
         np.testing.assert_allclose(np.asarray(vmapped.T_f[i]), np.asarray(one.T_f), rtol=1e-3)
         np.testing.assert_allclose(np.asarray(vmapped.s[i]), np.asarray(one.s), rtol=0, atol=2e-3 * float(path.s_f))
     # under jit with an explicit degree
     jitted = jax.jit(lambda v: min_time_phase(path, limits(task_v=1.0, task_a=1.0)._replace(task_v=v), n_cells=64,
-                                              schedule=schedule, degree=1).T_f)
+                                              schedule=schedule, degree=1, method="gradient").T_f)
     np.testing.assert_allclose(float(jitted(jnp.asarray(0.3))), float(one_by_one.T_f[0]), rtol=1e-3)
 
 
