@@ -107,9 +107,7 @@ def main() -> None:
             warm = lambda: min_time_phase(path, lim, joint_path=joints, method="gradient",  # noqa: E731
                                           schedule=Schedule(warm_start=True)).T_f.block_until_ready()
             _, first = timed(warm)
-            entry["ours_warm_start"] = {"T_f": float(warm()), "wall_s": best_time(warm, 2), "first_call_s": first,
-                                        "lbfgs_steps": Schedule().stages_per_level * Schedule().iterations[-1],
-                                        "lbfgs_steps_cold": Schedule().stages_per_level * sum(Schedule().iterations)}
+            entry["ours_warm_start"] = {"T_f": float(warm()), "wall_s": best_time(warm, 2), "first_call_s": first}
         if np.isinf(lim.sdddot):
             for n in (2000, 8000):
                 exact = lambda: min_time_phase(path, lim, joint_path=joints, method="exact",  # noqa: E731

@@ -1,7 +1,7 @@
 """Fig. 9: the minimum-time problem under the task-space limits (25), GDMP against the DMPs
 the paper compares with (Sect. 5.1), every number measured from the trajectory each produced.
 
-- gdmp: the min-time phase of the arc-length path (``gdmp_jax.min_time``) gives T*.
+- gdmp: the exact minimum-time phase of the arc-length path (``gdmp_jax.topp``) gives T*.
 - dmp: the classical DMP time-scaled to T* (tau = T*).
 - tcdmp: the temporally coupled DMP with nominal duration T* and the same limits.
 - rdmp: the RDMP driven by the min-time law of its own time phase x (the same solver on its
@@ -35,9 +35,10 @@ import matplotlib
 from gdmp_jax import primitives as P
 from gdmp_jax.demos import make_demo
 from gdmp_jax.io import load_demo
-from gdmp_jax.min_time import limits, min_time_phase
+from gdmp_jax.min_time import limits
 from gdmp_jax.primitives.timing import canonical, tabulated, temporal_coupling
 from gdmp_jax.sampling import spatial_sampling
+from gdmp_jax.topp import evaluate_at, topp
 
 DT = 1e-3
 SETTLE = 1.0
@@ -61,15 +62,14 @@ def distance_to_polyline(points, poly, chunk=512):
 
 
 def min_time_law(path, lim):
-    """The min-time phase of ``path`` resampled on the DT grid, with SETTLE s at rest."""
-    plan = min_time_phase(path, lim)
-    T = float(plan.T_f)
+    """The exact minimum-time phase of ``path`` under (25) (``gdmp_jax.topp``, 4,000 intervals),
+    evaluated on the DT grid (piecewise-quadratic s(t): s, sdot, sddot exactly), then SETTLE s at rest."""
+    solution = topp(path, lim, n_intervals=4000, active=("task_v", "task_a"))
+    T = float(solution.T_f)
     n = int(np.ceil((T + SETTLE) / DT)) + 1
-    t = np.arange(n) * DT
-    s = np.interp(t, np.asarray(plan.t), np.asarray(plan.s))
-    sdot = np.interp(t, np.asarray(plan.t), np.asarray(plan.sdot), right=0.0)
-    sddot = np.interp(t, np.asarray(plan.t), np.asarray(plan.sddot), right=0.0)
-    return tabulated(s, sdot, sddot), n, T
+    s, sdot, sddot = evaluate_at(solution, jnp.minimum(jnp.arange(n) * DT, solution.T_f))
+    rest = jnp.arange(n) * DT >= solution.T_f
+    return tabulated(s, jnp.where(rest, 0.0, sdot), jnp.where(rest, 0.0, sddot)), n, T
 
 
 def run_methods(t, y, delta, v, a):

@@ -92,9 +92,9 @@ class Schedule(NamedTuple):
     ``"zoom"`` (optax's, about 1.2 trials a step), ``"parallel"`` (the values at ``trial_steps``
     times the last accepted step size at once, then one gradient; no ``while`` loop: for
     vmapped batches, see :func:`_minimise`) or ``"auto"`` (parallel for a vmapped batch, zoom
-    for a single problem). ``warm_start`` (jerk-limited problems): start on the finest level
-    from the exact second-order solution without the jerk limit (:mod:`gdmp_jax.topp`), running
-    only the last level's stages from ``temperature_warm`` down, instead of all levels from zero.
+    for a single problem). ``warm_start``: the coarsest level starts from the exact second-order
+    solution of the problem without its jerk limit (:mod:`gdmp_jax.topp`) instead of a constant
+    ``v``.
     """
 
     levels: int = 5
@@ -107,7 +107,6 @@ class Schedule(NamedTuple):
     linesearch: str = "auto"
     trial_steps: tuple[float, ...] = (4.0, 2.0, 1.0, 0.25)
     warm_start: bool = False
-    temperature_warm: float = 1e-3
 
 
 class MinTimePhase(NamedTuple):
@@ -365,20 +364,18 @@ def _solve_single(path, eta, joint_path, lim, active, degree, n_cells, oversampl
     dtype = path.weights.dtype
     temperatures = np.geomspace(schedule.temperature_start, schedule.temperature_end,
                                 schedule.levels * schedule.stages_per_level).reshape(schedule.levels, -1)
-    theta = jnp.zeros(n_cells // 2 ** (schedule.levels - 1) - degree, dtype)
-    levels = enumerate(temperatures)
+    coarsest = n_cells // 2 ** (schedule.levels - 1)
+    theta = jnp.zeros(coarsest - degree, dtype)
     if schedule.warm_start:
-        theta = _warm_theta(path, eta, joint_path, lim, active, degree, n_cells)
-        warm = np.geomspace(schedule.temperature_warm, schedule.temperature_end, schedule.stages_per_level)
-        levels = [(schedule.levels - 1, warm)]
+        theta = _warm_theta(path, eta, joint_path, lim, active, degree, coarsest)
     task = "task_v" in active or "task_a" in active
     joint_path = joint_path if "joint_v" in active or "joint_a" in active else None
     table = _path_table(path, eta, joint_path, schedule.knots, task)
     problem = (path.s_f, path.weights.shape[-1] if task else 0, lim, active, degree, oversample)
     interpolated = lambda s: jnp.split(interpolate(table, s), 2, axis=-1)  # noqa: E731
     required = lambda x: _log_required(_squared_ratios(x, interpolated, *problem))  # noqa: E731
-    for level, level_temperatures in levels:
-        if level and not schedule.warm_start:
+    for level, level_temperatures in enumerate(temperatures):
+        if level:
             theta = _subdivide(theta, degree)
         iterations = schedule.iterations[level]
         stage = lambda x, eps: (_minimise(x, required, eps, iterations, schedule.memory,  # noqa: E731
@@ -395,7 +392,7 @@ def _solve_single(path, eta, joint_path, lim, active, degree, n_cells, oversampl
 
 
 def _warm_theta(path, eta, joint_path, lim, active, degree: int, n_cells: int, n_intervals: int = 2000):
-    """The finest level's ``theta`` from the exact solution of the problem without its jerk limit:
+    """A level's ``theta`` from the exact solution of the problem without its jerk limit:
     ``v(tau) = T ds/dt`` at the control points' Greville abscissae ``(j + 1/2 - degree/2) / n_cells``."""
     from gdmp_jax.topp import evaluate_at, topp
 
