@@ -31,7 +31,7 @@ with a delay it can grow.
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -41,12 +41,12 @@ from gdmp_jax import _validation
 from gdmp_jax.dmp import Gains, default_gains, scaled_path_table, scaling
 from gdmp_jax.hermite import interpolate
 from gdmp_jax.path import GeometricPath
-from gdmp_jax.primitives._base import Reference, acceleration
-from gdmp_jax.primitives.timing import admittance_update
+from gdmp_jax.primitives._base import LawInputs, PhaseState, Reference, TimingLaw, acceleration, phase_state
+from gdmp_jax.primitives.timing import admittance
 from gdmp_jax.robot.tracking import CommandPath
 
 __all__ = [
-    "Admittance", "RobotParams", "Human", "TaskParams", "LoopParams", "LoopConfig", "LoopMetrics", "LoopRecord",
+    "Admittance", "RobotParams", "Human", "TaskParams", "LoopParams", "LoopConfig", "Guide", "LoopMetrics", "LoopRecord",
     "loop_params", "simulate", "validate_params",
 ]
 
@@ -85,12 +85,15 @@ class TaskParams(NamedTuple):
     speed : speed of the intention along the path [m/s]; 0 means the fixed ``target``.
     s_start : where the intention and the phase start along the path [m].
     s_stop : where a moving intention stops (Fig. 11c with ``s_stop < s_f``; clipped to s_f) [m].
+    s_turn : where a moving intention turns back and returns to ``s = 0`` at the same speed
+        (inf: never; the reversal test of Sect. 7.3) [m].
     """
 
     target: jax.Array
     speed: jax.Array
     s_start: jax.Array
     s_stop: jax.Array
+    s_turn: jax.Array
 
 
 class LoopParams(NamedTuple):
@@ -113,6 +116,7 @@ class LoopConfig(NamedTuple):
         exponential moving average of time constant ``window / 2`` (the mean lag of a boxcar of
         length ``window``), so the loop carries O(1) state instead of a window of samples.
     record : also return the trajectories. completion : fraction of ``s_f`` that counts as done.
+    goal_radius : distance of the hand from the goal that counts as arrived (``goal_time``) [m].
     force_floor : below this ``||F_h||`` [N] the direction cosine is not counted.
     path_knots : knots of the Hermite table through which the loop reads the scaled path
         (:func:`gdmp_jax.dmp.scaled_path_table`; relative error about 1e-9 at 1,024).
@@ -124,8 +128,33 @@ class LoopConfig(NamedTuple):
     window: float = 0.5
     record: bool = False
     completion: float = 0.99
+    goal_radius: float = 5e-3
     force_floor: float = 0.1
     path_knots: int = 1024
+
+
+class Guide(NamedTuple):
+    """What guides the hand: a primitive's reference and the timing law of its phase.
+
+    Attributes
+    ----------
+    reference : ``PhaseState -> Reference``, called with ``xddot = 0``: the loop adds
+        ``tangent * xddot`` itself once the law has set this step's ``xddot`` (exact for every
+        primitive of :mod:`gdmp_jax.primitives`, whose ``y_ref''`` is affine in ``xddot``).
+    law : TimingLaw of the phase (eq. 27 for the GDMP; any law for the others).
+    x_end : where the phase ends (``completion`` and ``progress_lag`` read ``x / x_end``).
+    initial : (3,) the hand's initial position (None: the reference at the initial phase; the
+        classical DMP's reference is its goal, so its guide gives the start).
+    force_gain : how much of ``F_h`` enters the transformation system: 1 as in eq. (28) (and
+        for gravity compensation), 0 for a DMP that runs on its own clock and a stiff position
+        controller (the human then only pushes against it; SSDMP reads the force in its law).
+    """
+
+    reference: Callable[[PhaseState], Reference]
+    law: TimingLaw
+    x_end: jax.Array
+    initial: jax.Array | None = None
+    force_gain: float = 1.0
 
 
 class LoopMetrics(NamedTuple):
@@ -141,6 +170,8 @@ class LoopMetrics(NamedTuple):
         (differentiable) stand-in for the completion time [s].
     sdot_tail_rms : rms of ``sdot`` over the last quarter of the run (oscillation) [m/s].
     sdot_peak : max ``|sdot|`` [m/s]. passivity_residual : see the module docstring [J/kg].
+    goal_time : first time the hand is within ``LoopConfig.goal_radius`` of the goal (``duration``
+    if never) [s]: the completion of the task whatever the phase means.
     s_final : the final phase [m]. finite : no NaN or inf anywhere in the run.
     trajectory : LoopRecord of arrays ``(n_steps, ...)`` with ``LoopConfig(record=True)``, else None.
     """
@@ -157,6 +188,7 @@ class LoopMetrics(NamedTuple):
     sdot_tail_rms: jax.Array
     sdot_peak: jax.Array
     passivity_residual: jax.Array
+    goal_time: jax.Array
     s_final: jax.Array
     finite: jax.Array
     trajectory: "LoopRecord | None"
@@ -194,19 +226,19 @@ class _Sums(NamedTuple):
     tail2: jax.Array
     peak: jax.Array
     residual: jax.Array
+    goal: jax.Array
     finite: jax.Array
 
 
 class _Carry(NamedTuple):
-    """The scan carry: admittance phase, TS state, robot state, the scaled path at ``s``
-    (``y_ref, E y*', E y*''``), the ``sdot`` average, the energy put in, ``S(0)`` and the sums."""
+    """The scan carry: the timing law's state, TS state, robot state, the reference at the current
+    phase (with ``xddot = 0``), the ``sdot`` average, the energy put in, ``S(0)`` and the sums."""
 
-    s: jax.Array
-    sdot: jax.Array
+    law: object
     y: jax.Array
     ydot: jax.Array
     robot: object
-    ref: tuple
+    ref: Reference
     sdot_average: jax.Array
     energy_in: jax.Array
     s_init: jax.Array
@@ -227,6 +259,7 @@ def loop_params(
     s_stop=None,
     tremor=0.0,
     seed=0,
+    s_turn=np.inf,
 ) -> LoopParams:
     """Build (and broadcast to one batch shape) the parameters of closed loops.
 
@@ -235,7 +268,8 @@ def loop_params(
     """
     target = path.goal if target is None else target
     s_stop = path.s_f if s_stop is None else s_stop
-    scalars = dict(m=m, b=b, t0=t0, tau=tau, k_h=k_h, b_h=b_h, speed=speed, s_start=s_start, s_stop=s_stop, tremor=tremor)
+    scalars = dict(m=m, b=b, t0=t0, tau=tau, k_h=k_h, b_h=b_h, speed=speed, s_start=s_start, s_stop=s_stop, tremor=tremor,
+                   s_turn=s_turn)
     target = jnp.asarray(target, dtype=path.weights.dtype)
     shape = jnp.broadcast_shapes(*(jnp.shape(v) for v in scalars.values()), jnp.shape(seed), target.shape[:-1])
     v = {k: jnp.broadcast_to(jnp.asarray(x, dtype=path.weights.dtype), shape) for k, x in scalars.items()}
@@ -245,7 +279,7 @@ def loop_params(
         human=Human(k_h=v["k_h"], b_h=v["b_h"], tremor=v["tremor"],
                     seed=jnp.broadcast_to(jnp.asarray(seed, dtype=jnp.int32), shape)),
         task=TaskParams(target=jnp.broadcast_to(target, shape + (3,)), speed=v["speed"], s_start=v["s_start"],
-                        s_stop=v["s_stop"]),
+                        s_stop=v["s_stop"], s_turn=v["s_turn"]),
     )
 
 
@@ -297,6 +331,7 @@ def simulate(
     goal=None,
     robot=None,
     remat: bool = False,
+    guide: Callable[[LoopParams], Guide] | None = None,
 ) -> LoopMetrics:
     """Run one human-in-the-loop closed loop and return its metrics (``vmap`` for batches).
 
@@ -310,6 +345,8 @@ def simulate(
         ``params.robot.t0`` and low-passed by ``params.robot.tau`` (Sect. 7.2).
     remat : rematerialise the step in reverse mode (``jax.checkpoint``): gradients through long
         loops then store only the carry per step.
+    guide : ``LoopParams -> Guide``: another primitive and timing law to guide the hand
+        (:mod:`gdmp_jax.guides`); default the GDMP of ``path`` under the admittance (27).
 
     Returns
     -------
@@ -327,14 +364,12 @@ def simulate(
     start = path.start if start is None else jnp.asarray(start, dtype)
     goal = path.goal if goal is None else jnp.asarray(goal, dtype)
     eta = scaling(path, start, goal)
-    ab = gains.alpha * gains.beta
     adm, human, task = params.admittance, params.human, params.task
     dt = jnp.asarray(config.dt, dtype)
     n_steps = int(round(config.duration / config.dt))
     smoothing = float(-np.expm1(-config.dt / (0.5 * config.window)))  # EMA gain per step
     tail_from = n_steps - n_steps // 4
     s_f = path.s_f
-    s_goal = jnp.clip(task.s_stop, 1e-9, s_f)
     robot = CommandPath(robot, config.max_delay, config.dt)
 
     table = scaled_path_table(path, eta, goal, config.path_knots)
@@ -342,73 +377,103 @@ def simulate(
     def scaled(s, order):
         return tuple(jnp.split(interpolate(table, s), 3, axis=-1)[: order + 1])
 
+    s0 = jnp.clip(task.s_start, 0.0, s_f)
+    if guide is None:  # the GDMP: its scaled path from the table, the admittance of eq. (27)
+        ab = gains.alpha * gains.beta
+
+        def path_reference(phase: PhaseState) -> Reference:
+            y_ref, dy, ddy = scaled(phase.x, 2)
+            return Reference(y=y_ref, ydot=dy * phase.xdot, yddot=ddy * phase.xdot**2, stiffness=ab,
+                             damping=gains.alpha, tangent=dy)
+
+        the_guide = Guide(reference=path_reference, law=admittance(adm.m, adm.b, s_f, s0), x_end=s_f)
+    else:
+        the_guide = guide(params)
+    law, x_end = the_guide.law, the_guide.x_end
+    x_goal = jnp.clip(task.s_stop / s_f, 1e-9, 1.0) * x_end  # the intention's end, on the guide's phase
+
+    def reference(phase: PhaseState) -> Reference:
+        return the_guide.reference(phase._replace(xddot=jnp.zeros_like(phase.xddot)))
+
     def intention(t):
+        """The intention moves along the scaled path to ``s_stop`` (or turns back at ``s_turn``)."""
         s_end = jnp.clip(task.s_stop, 0.0, s_f)
-        s_h = jnp.minimum(task.s_start + task.speed * t, s_end)
+        speed = jnp.where(task.speed > 0, task.speed, 1.0)
+        turns = task.s_turn < s_end
+        turn = jnp.minimum(task.s_turn, s_end)
+        t_turn = jnp.maximum(turn - task.s_start, 0.0) / speed
+        back = turns & (t >= t_turn)
+        s_h = jnp.where(back, jnp.maximum(turn - speed * (t - t_turn), 0.0), jnp.minimum(task.s_start + speed * t, s_end))
+        rate = jnp.where(back, jnp.where(s_h > 0, -speed, 0.0), jnp.where(s_h < s_end, speed, 0.0))
         point, slope = scaled(s_h, 1)
         moving = task.speed > 0
-        ds_h = jnp.where(s_h < s_end, task.speed, 0.0)
-        return jnp.where(moving, point, task.target), jnp.where(moving, slope * ds_h, 0.0)
+        return jnp.where(moving, point, task.target), jnp.where(moving, slope * rate, 0.0)
 
-    def storage(ref, sdot, y, ydot):
-        """Eq. (32) with ``ref = (y_ref, dy_ref, ...)`` the scaled path at the current s."""
-        e, edot = y - ref[0], ydot - ref[1] * sdot
-        return 0.5 * edot @ edot + 0.5 * e @ (ab * e) + 0.5 * adm.m * sdot**2
+    def storage(ref: Reference, xdot, y, ydot):
+        """Eq. (32): ``1/2 e'^T e' + 1/2 e^T K e + 1/2 m xdot^2`` for ``e = y - y_ref``."""
+        e, edot = y - ref.y, ydot - ref.ydot
+        return 0.5 * edot @ edot + 0.5 * e @ (ref.stiffness * e) + 0.5 * adm.m * xdot**2
 
-    s0 = jnp.clip(task.s_start, 0.0, s_f)
-    y0 = scaled(s0, 0)[0]
     zero, zero3 = jnp.zeros((), dtype), jnp.zeros(3, dtype)
     phases = _tremor_phases(human, dtype)
-    ref0 = scaled(s0, 2)
+    state0 = law.init()
+    phase0 = law.phase(state0)
+    ref0 = reference(phase0)
+    y0 = ref0.y if the_guide.initial is None else jnp.asarray(the_guide.initial, dtype)
     sums0 = _Sums(*([zero] * 8), done=jnp.asarray(config.duration, dtype), lag=zero, tail2=zero, peak=zero, residual=zero,
-                  finite=jnp.asarray(True))
-    init = _Carry(s=s0, sdot=zero, y=y0, ydot=zero3, robot=robot.init(y0, params), ref=ref0, sdot_average=zero,
-                  energy_in=zero, s_init=storage(ref0, 0.0, y0, zero3), sums=sums0)
+                  goal=jnp.asarray(config.duration, dtype), finite=jnp.asarray(True))
+    init = _Carry(law=state0, y=y0, ydot=ref0.ydot, robot=robot.init(y0, params), ref=ref0, sdot_average=zero,
+                  energy_in=zero, s_init=storage(ref0, phase0.xdot, y0, ref0.ydot), sums=sums0)
 
     def step(c: _Carry, k):
         t = k * dt
         y_m, ydot_m = robot.output(c.robot, params)
         x_h, xdot_h = intention(t)
         force = human.k_h * (x_h - y_m) + human.b_h * (xdot_h - ydot_m) + _tremor_force(human, phases, t)
-        y_ref, dy, ddy = c.ref  # the scaled path at the current s (evaluated once per step)
-        f_r = dy @ force
-        new_s, new_sdot, sddot = admittance_update(c.s, c.sdot, f_r, adm.m, adm.b, s_f, dt)  # eq. (27)
-        # Eq. (28): the transformation system with the human force, at the phase of this step.
-        ref = Reference(y=y_ref, ydot=dy * c.sdot, yddot=ddy * c.sdot**2 + dy * sddot, stiffness=ab,
-                        damping=gains.alpha, tangent=dy)
-        new_ydot = c.ydot + dt * acceleration(ref, c.y, c.ydot, force)
+        ref = c.ref  # the reference at the current phase (evaluated once per step)
+        xdot = law.phase(c.law).xdot
+        f_r = ref.tangent @ force
+        new_law = law.step(c.law, LawInputs(t=t, y=c.y, ydot=c.ydot, reference=ref, force=force), dt)
+        new_phase = law.phase(new_law)
+        # Eq. (28): the transformation system with the human force, at this step's phase
+        # acceleration (for the admittance, the s'' of eq. 27 from this step's force).
+        ts_ref = ref._replace(yddot=ref.yddot + ref.tangent * new_phase.xddot)
+        new_ydot = c.ydot + dt * acceleration(ts_ref, c.y, c.ydot, the_guide.force_gain * force)
         new_y = c.y + dt * new_ydot
         new_robot = robot.step(c.robot, params, new_y, new_ydot, force)
+        new_x, new_xdot = new_phase.x, new_phase.xdot
 
         # Metrics.
         norm_f = jnp.linalg.norm(force)
-        tangent = dy / jnp.maximum(jnp.linalg.norm(dy), 1e-12)
+        tangent = ref.tangent / jnp.maximum(jnp.linalg.norm(ref.tangent), 1e-12)
         counted = norm_f > config.force_floor
         cos = jnp.where(counted, tangent @ force / jnp.where(counted, norm_f, 1.0), 0.0)
-        average = c.sdot_average + smoothing * (new_sdot - c.sdot_average)
+        average = c.sdot_average + smoothing * (new_xdot - c.sdot_average)
         energy_in = c.energy_in + dt * (ydot_m @ force)
-        new_ref = scaled(new_s, 2)
-        residual = storage(new_ref, new_sdot, new_y, new_ydot) - c.s_init - energy_in
+        new_ref = reference(new_phase)
+        residual = storage(new_ref, new_xdot, new_y, new_ydot) - c.s_init - energy_in
         m = c.sums
         in_tail = k >= tail_from
+        at_goal = jnp.linalg.norm(y_m - goal) <= config.goal_radius
         sums = _Sums(
-            cos2=m.cos2 + cos**2, cos_n=m.cos_n + counted, rmsd2=m.rmsd2 + (new_sdot - average) ** 2,
+            cos2=m.cos2 + cos**2, cos_n=m.cos_n + counted, rmsd2=m.rmsd2 + (new_xdot - average) ** 2,
             effort=m.effort + norm_f, lateral=m.lateral + norm_f - jnp.abs(f_r),
             track=m.track + jnp.linalg.norm(c.y - y_m),
-            path_err=jnp.maximum(m.path_err, jnp.linalg.norm(y_m - y_ref)),
-            power=m.power + f_r * c.sdot,
-            done=jnp.where((m.done >= config.duration) & (new_s >= config.completion * s_f), t + dt, m.done),
-            lag=m.lag + jnp.maximum(s_goal - new_s, 0.0) / s_goal,
-            tail2=m.tail2 + jnp.where(in_tail, new_sdot**2, 0.0), peak=jnp.maximum(m.peak, jnp.abs(new_sdot)),
+            path_err=jnp.maximum(m.path_err, jnp.linalg.norm(y_m - ref.y)),
+            power=m.power + f_r * xdot,
+            done=jnp.where((m.done >= config.duration) & (new_x >= config.completion * x_end), t + dt, m.done),
+            lag=m.lag + jnp.maximum(x_goal - new_x, 0.0) / x_goal,
+            tail2=m.tail2 + jnp.where(in_tail, new_xdot**2, 0.0), peak=jnp.maximum(m.peak, jnp.abs(new_xdot)),
             residual=jnp.maximum(m.residual, residual),
-            finite=m.finite & jnp.all(jnp.isfinite(new_y)) & jnp.isfinite(new_sdot),
+            goal=jnp.where((m.goal >= config.duration) & at_goal, t, m.goal),
+            finite=m.finite & jnp.all(jnp.isfinite(new_y)) & jnp.isfinite(new_xdot),
         )
-        carry = _Carry(s=new_s, sdot=new_sdot, y=new_y, ydot=new_ydot, robot=new_robot, ref=new_ref,
+        carry = _Carry(law=new_law, y=new_y, ydot=new_ydot, robot=new_robot, ref=new_ref,
                        sdot_average=average, energy_in=energy_in, s_init=c.s_init, sums=sums)
         record = None
         if config.record:
-            record = LoopRecord(t=t + dt, s=new_s, sdot=new_sdot, y=new_y, y_m=y_m, force=force, f_r=f_r,
-                                power=f_r * c.sdot, residual=residual)
+            record = LoopRecord(t=t + dt, s=new_x, sdot=new_xdot, y=new_y, y_m=y_m, force=force, f_r=f_r,
+                                power=f_r * xdot, residual=residual)
         return carry, record
 
     final, trajectory = jax.lax.scan(jax.checkpoint(step) if remat else step, init, jnp.arange(n_steps))
@@ -427,7 +492,8 @@ def simulate(
         sdot_tail_rms=jnp.sqrt(m.tail2 / (n_steps - tail_from)),
         sdot_peak=m.peak,
         passivity_residual=m.residual,
-        s_final=final.s,
+        goal_time=m.goal,
+        s_final=law.phase(final.law).x,
         finite=m.finite,
         trajectory=trajectory,
     )

@@ -1,0 +1,192 @@
+"""Fig. 18-19: the insertion task in co-manipulation, GDMP against RDMP, SSDMP, ALDMP, the
+classical DMP and gravity compensation (Sect. 7.3), all in the same closed loop.
+
+The demonstration moves over a hole, pauses, then moves down. At run time the goal moves to each
+of four holes (a 2x2 grid around the demonstrated goal, ``--holes`` apart). The human's intention
+moves along the demonstrated path, scaled to the selected hole, at ``--speed`` and pushes the hand
+along it (a spring-damper, three arms: K_h, B_h = 300/10, 800/20, 2000/30; tremor 0.5 N, three
+seeds per hole and arm: 36 loops per method, one vmapped call each). Each method guides the hand
+as :mod:`gdmp_jax.guides` says. Measured per method:
+
+- completed_fraction: the hand within 5 mm of the hole's bottom before ``--duration`` s;
+- error_mean_m: mean ||y - y_m||, the GDMP/DMP output against the robot hand;
+- normal_force_mean_N: mean (||F_h|| - |F_h . v_hat|), v_hat the direction of the hand's velocity
+  (the force that does not drive the motion; all of it while the hand stands still);
+- completion_time_s: mean arrival time of the completed loops;
+- reversible: a human who turns back halfway (four holes, the middle arm) brings the hand, after
+  it has left the start by more than 5 cm, back to within 2 cm of the start in at least three of
+  the four runs (a hand that never left the start is not reversible: nothing was reversed).
+
+The robot follows its command behind a delay ``--t0`` (10 ms by default, the order of the Panda's
+position-control bandwidth, Sect. 7.2), so the tracking error ``e`` is not zero; ``--robot panda``
+puts the MJX Panda behind the same delay.
+
+Usage: python experiments/fig18_insertion.py [--demo FILE] [--out DIR] [--robot ideal|panda]
+       [--holes 0.05] [--speed 0.1] [--duration 14]
+"""
+
+import argparse
+import json
+import os
+import time
+
+import jax
+import jax.numpy as jnp
+import matplotlib
+import numpy as np
+from _common import machine, out_path
+
+from gdmp_jax import primitives as P
+from gdmp_jax.demos import make_demo
+from gdmp_jax.guides import METHODS, guide
+from gdmp_jax.hri import LoopConfig, loop_params, simulate
+from gdmp_jax.io import load_demo
+
+HUMANS = ((300.0, 10.0), (800.0, 20.0), (2000.0, 30.0))
+SEEDS = (0, 1, 2)
+RETURN_RADIUS = 0.02
+LEAVE_RADIUS = 0.05
+
+
+def holes_around(goal, spacing):
+    offsets = np.array([[-1, -1, 0], [-1, 1, 0], [1, -1, 0], [1, 1, 0]]) * spacing / 2
+    return np.asarray(goal) + offsets
+
+
+def fit_methods(t, y, delta):
+    return {name: P.get(name).fit(t, y, **({"delta": delta} if name == "gdmp" else {}))
+            for name in METHODS if name != "gc"}
+
+
+def normal_force(record, dt):
+    """Mean of ||F_h|| - |F_h . v_hat| over time, v_hat the direction of the hand's velocity."""
+    velocity = np.gradient(np.asarray(record.y_m), dt, axis=-2)
+    speed = np.linalg.norm(velocity, axis=-1, keepdims=True)
+    v_hat = np.where(speed > 1e-3, velocity / np.maximum(speed, 1e-12), 0.0)
+    force = np.asarray(record.force)
+    return np.mean(np.linalg.norm(force, axis=-1) - np.abs(np.sum(force * v_hat, axis=-1)), axis=-1)
+
+
+def run(name, fitted, path, holes, config, robot, speed, t0, s_turn=np.inf, humans=HUMANS, seeds=SEEDS):
+    """One vmapped call over holes x humans x seeds; returns metrics and records."""
+    grid = np.array([(h, k, b, s) for h in range(len(holes)) for k, b in humans for s in seeds])
+    goals = jnp.asarray(holes[grid[:, 0].astype(int)])
+    params = loop_params(path, m=2.0, b=17.0, t0=t0, k_h=grid[:, 1], b_h=grid[:, 2], seed=grid[:, 3].astype(int),
+                         speed=speed, tremor=0.5, s_turn=s_turn)
+
+    def one(p, goal):
+        return simulate(path, p, config, goal=goal, robot=robot, guide=guide(name, fitted.get(name), path.start, goal))
+
+    start = time.perf_counter()
+    out = jax.block_until_ready(jax.jit(jax.vmap(one))(params, goals))
+    return out, time.perf_counter() - start, goals
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--demo", help="demonstration file (default: the embedded insertion demonstration)")
+    ap.add_argument("--delta", type=float, default=0.006)
+    ap.add_argument("--out", default=out_path("fig18"))
+    ap.add_argument("--robot", default="ideal", choices=("ideal", "panda"))
+    ap.add_argument("--holes", type=float, default=0.05, help="spacing of the 2x2 grid of holes [m]")
+    ap.add_argument("--speed", type=float, default=0.1, help="speed of the human's intention [m/s]")
+    ap.add_argument("--duration", type=float, default=14.0, help="time limit [s]")
+    ap.add_argument("--t0", type=float, default=0.01, help="delay on the robot's command path [s]")
+    args = ap.parse_args()
+    if args.demo:
+        t, y = load_demo(args.demo)
+        y = y[:, :3]
+    else:
+        demo = make_demo("insertion")
+        t, y = demo.t, demo.y
+    os.makedirs(args.out, exist_ok=True)
+    fitted = fit_methods(t, y, args.delta)
+    path = fitted["gdmp"].path
+    holes = holes_around(path.goal, args.holes)
+    robot = None
+    if args.robot == "panda":
+        from gdmp_jax.robot.panda import PandaRobot, inverse_kinematics
+
+        q0, _ = inverse_kinematics(np.asarray(path.start)[None])
+        robot = PandaRobot(1e-3, q0[0])
+    config = LoopConfig(duration=args.duration, record=True)
+    methods, records, walls = {}, {}, {}
+    for name in METHODS:
+        out, wall, goals = run(name, fitted, path, holes, config, robot, args.speed, args.t0)
+        back, _, _ = run(name, fitted, path, holes, config, robot, args.speed, args.t0, s_turn=0.5 * float(path.s_f),
+                         humans=HUMANS[1:2], seeds=SEEDS[:1])
+        arrived = np.asarray(out.goal_time) < args.duration
+        away = np.linalg.norm(np.asarray(back.trajectory.y_m) - np.asarray(path.start), axis=-1)
+        returned = (away.max(axis=-1) > LEAVE_RADIUS) & (away[:, -1] < RETURN_RADIUS)
+        methods[name] = {
+            "completed_fraction": float(np.mean(arrived)),
+            "error_mean_m": float(np.mean(out.tracking_error)),
+            "normal_force_mean_N": float(np.mean(normal_force(out.trajectory, config.dt))),
+            "completion_time_s": float(np.mean(np.asarray(out.goal_time)[arrived])) if arrived.any() else None,
+            "reversible": bool(np.mean(returned) >= 0.75),
+            "returned_fraction": float(np.mean(returned)),
+            "finite": bool(np.all(out.finite)),
+        }
+        records[name] = out.trajectory
+        walls[name] = wall
+        print(f"{name:<6} completed {methods[name]['completed_fraction']:.2f}  |e| {1e3 * methods[name]['error_mean_m']:.2f} mm"
+              f"  F_n {methods[name]['normal_force_mean_N']:.2f} N  T {methods[name]['completion_time_s']}"
+              f"  reversible {methods[name]['reversible']}  ({wall:.1f} s for 36 loops incl. compilation)")
+    files = plot(records, methods, np.asarray(y), args.out)
+    result = {"methods": methods, "robot": args.robot, "t0_s": args.t0, "holes": holes.tolist(), "humans": HUMANS, "seeds": list(SEEDS),
+              "time_limit_s": args.duration, "speed_m_s": args.speed, "wall_s_per_method": walls, "figures": files,
+              "machine": machine()}
+    target = os.path.join(args.out, "fig19.json")
+    with open(target + ".tmp", "w", encoding="utf-8") as fh:
+        json.dump(result, fh, indent=2)
+    os.replace(target + ".tmp", target)
+    print(f"wrote {target}")
+
+
+def plot(records, methods, demo_y, out_dir):
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    files = []
+    fig = plt.figure(figsize=(12, 7))
+    for k, (name, rec) in enumerate(records.items()):
+        ax = fig.add_subplot(2, 3, k + 1, projection="3d")
+        y_m = np.asarray(rec.y_m)[0]
+        force = np.linalg.norm(np.asarray(rec.force)[0], axis=-1)
+        ax.plot(*demo_y[::20].T, color="0.6", lw=1)
+        points = ax.scatter(*y_m[::20].T, c=force[::20], cmap="viridis", s=2, vmin=0, vmax=30)
+        ax.set_box_aspect(np.ptp(demo_y, axis=0))
+        ax.set_title(name)
+    fig.colorbar(points, ax=fig.axes, shrink=0.6, label="||F_h|| [N]")
+    fig.suptitle("Fig. 18: executions (first hole, first arm, seed 0), coloured by the human force")
+    files.append(os.path.join(out_dir, "fig18_executions.png"))
+    fig.savefig(files[-1], dpi=110)
+    plt.close(fig)
+
+    names = list(methods)
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.5))
+    axes[0].bar(names, [1e3 * methods[n]["error_mean_m"] for n in names])
+    axes[0].set(ylabel="mean ||e|| [mm]", title="Fig. 19a: tracking error")
+    axes[1].bar(names, [methods[n]["normal_force_mean_N"] for n in names])
+    axes[1].set(ylabel="mean ||F_h|| - |F_t| [N]", title="Fig. 19a: force not along the motion")
+    fig.tight_layout()
+    files.append(os.path.join(out_dir, "fig19a_metrics.png"))
+    fig.savefig(files[-1], dpi=110)
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(8, 0.6 + 0.4 * len(names)))
+    ax.axis("off")
+    cells = [["yes" if methods[n]["reversible"] else "no", "yes" if methods[n]["completed_fraction"] >= 0.75 else "no",
+              f"{methods[n]['completed_fraction']:.2f}"] for n in names]
+    ax.table(cellText=cells, rowLabels=names, colLabels=["reversibility", "task completion (>= 75 %)", "completed"],
+             loc="center").scale(1, 1.4)
+    ax.set_title("Fig. 19b (reversible: out by > 5 cm, then back within 2 cm of the start, in >= 3 of 4 runs)",
+                 fontsize=8)
+    files.append(os.path.join(out_dir, "fig19b_table.png"))
+    fig.savefig(files[-1], dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return files
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,85 @@
+"""Every method of the co-manipulation comparison in the one closed loop (gdmp_jax.guides)."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from gdmp_jax import primitives as P
+from gdmp_jax.guides import METHODS, guide
+from gdmp_jax.hri import Guide, LoopConfig, loop_params, simulate
+from gdmp_jax.primitives.timing import admittance
+
+CONFIG = LoopConfig(duration=9.0)
+
+
+@pytest.fixture(scope="module")
+def fitted(insertion_demo, insertion_model):
+    out = {name: P.get(name).fit(insertion_demo.t, insertion_demo.y) for name in ("rdmp", "ssdmp", "aldmp", "dmp")}
+    out["gdmp"] = insertion_model
+    return out
+
+
+def run(name, fitted, path, **task):
+    params = loop_params(path, m=2.0, b=17.0, k_h=800.0, b_h=20.0, speed=0.1, **task)
+    g = guide(name, fitted.get(name), path.start, path.goal)
+    return jax.jit(lambda p: simulate(path, p, CONFIG, guide=g))(params)
+
+
+def test_the_gdmp_through_its_primitive_equals_the_loops_own_gdmp(fitted):
+    """The default guide reads the scaled path from a Hermite table; the same GDMP through the
+    primitive interface (exact RBFs) gives the same loop to the table's error (1e-9 relative)."""
+    model = fitted["gdmp"]
+    path = model.path
+    prim = P.get("gdmp")
+    task = prim.demonstrated(model)
+
+    def explicit(loop):
+        return Guide(reference=lambda phase: prim.reference(model, phase, task),
+                     law=admittance(loop.admittance.m, loop.admittance.b, path.s_f), x_end=path.s_f)
+
+    params = loop_params(path, m=2.0, b=17.0, t0=0.01, k_h=800.0, b_h=20.0, speed=0.1, tremor=0.5)
+    config = LoopConfig(duration=4.0)
+    default = simulate(path, params, config)
+    through = simulate(path, params, config, guide=explicit)
+    for name in ("s_final", "effort", "tracking_error", "passivity_residual", "sdot_rmsd"):
+        np.testing.assert_allclose(getattr(through, name), getattr(default, name), rtol=1e-6, atol=1e-9)
+
+
+def test_rdmp_stalls_where_its_tangent_vanishes_and_the_gdmp_completes(fitted):
+    """The demonstration rests 2 s of its 13 s before it moves: the RDMP's dy/dx vanishes there,
+    the projected force F_r with it, and its phase never leaves that rest (x < 0.2); the GDMP's
+    arc length has no rest and the hand reaches the hole."""
+    path = fitted["gdmp"].path
+    gdmp, rdmp = run("gdmp", fitted, path), run("rdmp", fitted, path)
+    assert float(gdmp.goal_time) < CONFIG.duration
+    assert float(rdmp.goal_time) == CONFIG.duration and float(rdmp.s_final) < 0.2
+
+
+def test_only_phase_driven_methods_follow_a_human_who_turns_back(fitted):
+    """The human turns back at half the path: the GDMP's phase returns to 0; the classical DMP
+    and SSDMP run on clocks that never go back (their canonical phase only decays)."""
+    path = fitted["gdmp"].path
+    turn = dict(s_turn=0.5 * float(path.s_f))
+    gdmp = run("gdmp", fitted, path, **turn)
+    assert float(gdmp.s_final) < 0.01 * float(path.s_f)
+    for name in ("dmp", "ssdmp"):
+        params = loop_params(path, m=2.0, b=17.0, k_h=800.0, b_h=20.0, speed=0.1, **turn)
+        g = guide(name, fitted[name], path.start, path.goal)
+        out = simulate(path, params, LoopConfig(duration=9.0, record=True), guide=g)
+        x = np.asarray(out.trajectory.s)
+        assert np.all(np.diff(x) <= 1e-12)  # never backwards
+        assert float(out.effort) > 10 * float(gdmp.effort)  # the human fights the clock
+
+
+def test_every_method_runs_finite_in_one_vmapped_call(fitted):
+    path = fitted["gdmp"].path
+    holes = path.goal + jnp.array([[0.025, 0.025, 0.0], [-0.025, 0.025, 0.0]])
+    params = loop_params(path, m=2.0, b=17.0, t0=0.01, k_h=jnp.array([300.0, 2000.0]), b_h=jnp.array([10.0, 30.0]),
+                         speed=0.1, tremor=0.5)
+    for name in METHODS:
+        out = jax.jit(jax.vmap(lambda p, g: simulate(path, p, LoopConfig(duration=3.0), goal=g,
+                                                     guide=guide(name, fitted.get(name), path.start, g))))(params, holes)
+        assert bool(jnp.all(out.finite)), name
+    with pytest.raises(ValueError, match="unknown co-manipulation method 'foo'"):
+        guide("foo", None, path.start, path.goal)
