@@ -1,6 +1,12 @@
 """Fig. 16: phase-margin maps over (m, b) for t0 = 0, 0.01, 0.02 s, with the time-domain
 oscillation boundary (delayed robot, human stopping at a point) drawn over them.
 
+The human is a stiffened arm, K_h = 1500 N/m, B_h = 10 N s/m (facts.md §6: 1-4 kN/m stiffened):
+the human for which eq. (41) gives the paper's qualitative maps, no unstable region at t0 = 0
+and one at small (m, b) for t0 = 0.01 s (13 % of the paper's (m, b) box) that grows at 0.02 s
+(57 %). With the relaxed 800 N/m, 10 N s/m of earlier versions the t0 = 0.01 s map has none
+(smallest margin +3.6 deg); at 300 N/m none for either delay but a sliver at 0.02 s.
+
 Usage: python experiments/fig16_phase_margin.py [--n 200] [--n-time 16]
 """
 
@@ -15,7 +21,7 @@ from gdmp_jax.io import fit_model
 from gdmp_jax.plots import plot_maps
 from gdmp_jax.sweep import margin_map, sweep_loops
 
-K_H, B_H = 800.0, 10.0
+K_H, B_H = 1500.0, 10.0
 DELAYS = [0.0, 0.01, 0.02]
 
 
@@ -49,6 +55,8 @@ def main() -> None:
             "time_domain_oscillating_fraction": {f"t0={t0:g}": float(np.mean(unstable[:, :, i])) for i, t0 in enumerate(DELAYS)},
             "oscillating_with_pm_above_10deg": int(np.sum(unstable & (pm_c > 10))),
             "settled_with_pm_below_minus_2deg": int(np.sum(~unstable & (pm_c < -2))),
+            "agreement_time_domain_vs_pm0": {f"t0={t0:g}": float(np.mean(unstable[:, :, i] == (pm_c[:, :, i] < 0)))
+                                             for i, t0 in enumerate(DELAYS)},
         },
     )
 

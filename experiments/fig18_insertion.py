@@ -48,6 +48,12 @@ RETURN_RADIUS = 0.02
 LEAVE_RADIUS = 0.05
 
 
+def finite_or_none(value):
+    """A float for JSON, or None (with the method's ``finite`` flag False) where a loop diverged."""
+    value = float(value)
+    return value if np.isfinite(value) else None
+
+
 def holes_around(goal, spacing):
     offsets = np.array([[-1, -1, 0], [-1, 1, 0], [1, -1, 0], [1, 1, 0]]) * spacing / 2
     return np.asarray(goal) + offsets
@@ -120,8 +126,8 @@ def main() -> None:
         returned = (away.max(axis=-1) > LEAVE_RADIUS) & (away[:, -1] < RETURN_RADIUS)
         methods[name] = {
             "completed_fraction": float(np.mean(arrived)),
-            "error_mean_m": float(np.mean(out.tracking_error)),
-            "normal_force_mean_N": float(np.mean(normal_force(out.trajectory, config.dt))),
+            "error_mean_m": finite_or_none(np.mean(out.tracking_error)),
+            "normal_force_mean_N": finite_or_none(np.mean(normal_force(out.trajectory, config.dt))),
             "completion_time_s": float(np.mean(np.asarray(out.goal_time)[arrived])) if arrived.any() else None,
             "reversible": bool(np.mean(returned) >= 0.75),
             "returned_fraction": float(np.mean(returned)),
@@ -129,9 +135,10 @@ def main() -> None:
         }
         records[name] = out.trajectory
         walls[name] = wall
-        print(f"{name:<6} completed {methods[name]['completed_fraction']:.2f}  |e| {1e3 * methods[name]['error_mean_m']:.2f} mm"
-              f"  F_n {methods[name]['normal_force_mean_N']:.2f} N  T {methods[name]['completion_time_s']}"
-              f"  reversible {methods[name]['reversible']}  ({wall:.1f} s for 36 loops incl. compilation)")
+        m = methods[name]
+        print(f"{name:<6} completed {m['completed_fraction']:.2f}  |e| {m['error_mean_m']} m  F_n {m['normal_force_mean_N']} N"
+              f"  T {m['completion_time_s']}  reversible {m['reversible']}  finite {m['finite']}"
+              f"  ({wall:.1f} s for 36 loops incl. compilation)")
     files = plot(records, methods, np.asarray(y), args.out)
     result = {"methods": methods, "robot": args.robot, "t0_s": args.t0, "holes": holes.tolist(), "humans": HUMANS, "seeds": list(SEEDS),
               "time_limit_s": args.duration, "speed_m_s": args.speed, "wall_s_per_method": walls, "figures": files,
@@ -165,9 +172,9 @@ def plot(records, methods, demo_y, out_dir):
 
     names = list(methods)
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.5))
-    axes[0].bar(names, [1e3 * methods[n]["error_mean_m"] for n in names])
+    axes[0].bar(names, [1e3 * (methods[n]["error_mean_m"] or np.nan) for n in names])
     axes[0].set(ylabel="mean ||e|| [mm]", title="Fig. 19a: tracking error")
-    axes[1].bar(names, [methods[n]["normal_force_mean_N"] for n in names])
+    axes[1].bar(names, [methods[n]["normal_force_mean_N"] or np.nan for n in names])
     axes[1].set(ylabel="mean ||F_h|| - |F_t| [N]", title="Fig. 19a: force not along the motion")
     fig.tight_layout()
     files.append(os.path.join(out_dir, "fig19a_metrics.png"))

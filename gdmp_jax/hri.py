@@ -231,14 +231,13 @@ class _Sums(NamedTuple):
 
 
 class _Carry(NamedTuple):
-    """The scan carry: the timing law's state, TS state, robot state, the reference at the current
-    phase (with ``xddot = 0``), the ``sdot`` average, the energy put in, ``S(0)`` and the sums."""
+    """The scan carry: the timing law's state, TS state, robot state, the ``sdot`` average, the
+    energy put in, ``S(0)`` and the sums (the reference is evaluated from the phase each step)."""
 
     law: object
     y: jax.Array
     ydot: jax.Array
     robot: object
-    ref: Reference
     sdot_average: jax.Array
     energy_in: jax.Array
     s_init: jax.Array
@@ -422,7 +421,7 @@ def simulate(
     y0 = ref0.y if the_guide.initial is None else jnp.asarray(the_guide.initial, dtype)
     sums0 = _Sums(*([zero] * 8), done=jnp.asarray(config.duration, dtype), lag=zero, tail2=zero, peak=zero, residual=zero,
                   goal=jnp.asarray(config.duration, dtype), finite=jnp.asarray(True))
-    init = _Carry(law=state0, y=y0, ydot=ref0.ydot, robot=robot.init(y0, params), ref=ref0, sdot_average=zero,
+    init = _Carry(law=state0, y=y0, ydot=ref0.ydot, robot=robot.init(y0, params), sdot_average=zero,
                   energy_in=zero, s_init=storage(ref0, phase0.xdot, y0, ref0.ydot), sums=sums0)
 
     def step(c: _Carry, k):
@@ -430,8 +429,11 @@ def simulate(
         y_m, ydot_m = robot.output(c.robot, params)
         x_h, xdot_h = intention(t)
         force = human.k_h * (x_h - y_m) + human.b_h * (xdot_h - ydot_m) + _tremor_force(human, phases, t)
-        ref = c.ref  # the reference at the current phase (evaluated once per step)
-        xdot = law.phase(c.law).xdot
+        phase = law.phase(c.law)
+        ref = reference(phase)  # the reference at the current phase (evaluated once per step)
+        xdot = phase.xdot
+        # The passivity residual S(t) - S(0) - int_0^t P_T at the step's start (eq. 29, 32).
+        residual = storage(ref, xdot, c.y, c.ydot) - c.s_init - c.energy_in
         f_r = ref.tangent @ force
         new_law = law.step(c.law, LawInputs(t=t, y=c.y, ydot=c.ydot, reference=ref, force=force), dt)
         new_phase = law.phase(new_law)
@@ -450,8 +452,6 @@ def simulate(
         cos = jnp.where(counted, tangent @ force / jnp.where(counted, norm_f, 1.0), 0.0)
         average = c.sdot_average + smoothing * (new_xdot - c.sdot_average)
         energy_in = c.energy_in + dt * (ydot_m @ force)
-        new_ref = reference(new_phase)
-        residual = storage(new_ref, new_xdot, new_y, new_ydot) - c.s_init - energy_in
         m = c.sums
         in_tail = k >= tail_from
         at_goal = jnp.linalg.norm(y_m - goal) <= config.goal_radius
@@ -468,12 +468,12 @@ def simulate(
             goal=jnp.where((m.goal >= config.duration) & at_goal, t, m.goal),
             finite=m.finite & jnp.all(jnp.isfinite(new_y)) & jnp.isfinite(new_xdot),
         )
-        carry = _Carry(law=new_law, y=new_y, ydot=new_ydot, robot=new_robot, ref=new_ref,
+        carry = _Carry(law=new_law, y=new_y, ydot=new_ydot, robot=new_robot,
                        sdot_average=average, energy_in=energy_in, s_init=c.s_init, sums=sums)
         record = None
         if config.record:
             record = LoopRecord(t=t + dt, s=new_x, sdot=new_xdot, y=new_y, y_m=y_m, force=force, f_r=f_r,
-                                power=f_r * xdot, residual=residual)
+                                power=f_r * xdot, residual=residual)  # residual: at t
         return carry, record
 
     final, trajectory = jax.lax.scan(jax.checkpoint(step) if remat else step, init, jnp.arange(n_steps))
