@@ -543,13 +543,41 @@ def min_time_phase(path: GeometricPath, lim: Limits, eta=None, joint_path: Geome
     static = {"active": _active_groups(lim, joint_path is not None, concrete), "degree": degree, "n_cells": n_cells,
               "oversample": oversample, "schedule": schedule}
     if exact:
-        return _exact(path, eta, joint_path, lim, batch_shape, shared, static["active"], int(n_intervals),
-                      n_cells * oversample + 1)
+        if concrete:
+            _check_grid(path, joint_path, int(n_intervals))
+        out = _exact(path, eta, joint_path, lim, batch_shape, shared, static["active"], int(n_intervals),
+                     n_cells * oversample + 1)
+        if concrete and not np.all(np.asarray(out.T_f) < 1e100):
+            raise ValueError("the limits admit no motion along the path (the controllable sets shrink to rest): "
+                             "check that every limit is consistent with standing still and moving")
+        return out
     if lanes is None:
         lanes = 1 if jax.default_backend() == "cpu" else max(1, int(np.prod(batch_shape)))
     if concrete and batch_shape and lanes < int(np.prod(batch_shape)):
         return _solve_in_chunks((path, eta, joint_path, lim), tuple(batch_shape), lanes, shared, **static)
     return _solve(path, eta, joint_path, lim, batch_dims=len(batch_shape), shared=shared, **static)
+
+
+#: The largest turn of a path's tangent between two grid points of the exact method, relative
+#: to its largest norm: above it the grid cannot resolve the path's curvature.
+GRID_TURN_MAX = 0.1
+
+
+def _check_grid(path: GeometricPath, joint_path, n_intervals: int) -> None:
+    """``ValueError`` when ``n_intervals`` is too coarse for the curvature of the path(s)."""
+    for name, p in (("path", path), ("joint_path", joint_path)):
+        if p is None:
+            continue
+        lead = p.weights.ndim - 2
+        flat = jax.tree_util.tree_map(lambda a: jnp.reshape(a, (-1,) + jnp.shape(a)[lead:]), p)
+        s = jnp.linspace(0.0, 1.0, n_intervals + 1)[None] * flat.s_f[:, None]
+        slope = np.asarray(jax.vmap(lambda q, x: evaluate(q, x, order=1)[1])(flat, s))
+        scale = np.max(np.linalg.norm(slope, axis=-1), axis=-1, keepdims=True)
+        turn = float(np.max(np.linalg.norm(np.diff(slope, axis=-2), axis=-1) / np.maximum(scale, 1e-300)))
+        if turn > GRID_TURN_MAX:
+            needed = int(np.ceil(n_intervals * turn / GRID_TURN_MAX))
+            raise ValueError(f"n_intervals={n_intervals} is too coarse for the curvature of {name}: its tangent turns by "
+                             f"{turn:.2f} of its norm between grid points (at most {GRID_TURN_MAX}); use n_intervals >= {needed}")
 
 
 def _exact(path, eta, joint_path, lim, batch_shape, shared, active, n_intervals: int, n_samples: int) -> MinTimePhase:

@@ -90,6 +90,8 @@ def test_auto_picks_the_exact_method_without_jerk(insertion_model):
         min_time_phase(insertion_model.path, limits(sdot=0.5, sddot=1.0, sdddot=10.0), method="exact")
     with pytest.raises(ValueError, match="method must be"):
         min_time_phase(insertion_model.path, lim, method="fast")
+    with pytest.raises(ValueError, match="n_intervals=20 is too coarse for the curvature of path.*use n_intervals >= "):
+        min_time_phase(insertion_model.path, lim, method="exact", n_intervals=20)
 
 
 def test_batches_vmap_and_equal_single_solves(insertion_model):
