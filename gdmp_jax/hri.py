@@ -41,7 +41,7 @@ from gdmp_jax import _validation
 from gdmp_jax.dmp import Gains, default_gains, scaled_path_table, scaling
 from gdmp_jax.hermite import interpolate
 from gdmp_jax.path import GeometricPath
-from gdmp_jax.primitives._base import LawInputs, PhaseState, Reference, TimingLaw, acceleration, phase_state
+from gdmp_jax.primitives._base import LawInputs, PhaseState, Reference, TimingLaw, acceleration
 from gdmp_jax.primitives.timing import admittance
 from gdmp_jax.robot.tracking import CommandPath
 
@@ -413,7 +413,7 @@ def simulate(
         e, edot = y - ref.y, ydot - ref.ydot
         return 0.5 * edot @ edot + 0.5 * e @ (ref.stiffness * e) + 0.5 * adm.m * xdot**2
 
-    zero, zero3 = jnp.zeros((), dtype), jnp.zeros(3, dtype)
+    zero = jnp.zeros((), dtype)
     phases = _tremor_phases(human, dtype)
     state0 = law.init()
     phase0 = law.phase(state0)
