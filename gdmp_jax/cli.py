@@ -13,12 +13,15 @@ import time
 
 import numpy as np
 
+from gdmp_jax._files import atomic_write
+
 __all__ = ["main"]
 
 
 def _write_csv(filename, header, columns) -> None:
     table = np.column_stack([np.asarray(c, dtype=float) for c in columns])
-    np.savetxt(filename, table, delimiter=",", header=",".join(header), comments="", fmt="%.10g")
+    with atomic_write(filename, "w", encoding="utf-8") as fh:
+        np.savetxt(fh, table, delimiter=",", header=",".join(header), comments="", fmt="%.10g")
 
 
 def _cmd_sample(args) -> dict:
@@ -221,7 +224,7 @@ def _cmd_demo(args) -> dict:
         "figures": figures,
         "wall_time_s": round(time.perf_counter() - start_time, 2),
     }
-    with open(os.path.join(args.out, "summary.json"), "w", encoding="utf-8") as fh:
+    with atomic_write(os.path.join(args.out, "summary.json"), "w", encoding="utf-8") as fh:
         json.dump(summary, fh, indent=2)
     print(f"wrote {len(figures)} figures, model.npz and summary.json to {os.path.abspath(args.out)}", file=sys.stderr)
     return summary
@@ -280,8 +283,9 @@ def _cmd_sweep(args) -> dict:
     result = sweep_loops(path, grid, config, fixed=dict(speed=args.speed, s_stop=s_stop, tremor=args.tremor), robot=robot)
     result.update({k: v for k, v in margin_map(grid).items() if k != "axes"})
     files = [write_csv(os.path.join(args.out, "sweep.csv"), result)]
-    np.savez(os.path.join(args.out, "sweep.npz"), **{k: v for k, v in result.items() if k != "axes"},
-             **{f"axis_{k}": np.asarray(v) for k, v in result["axes"].items()})
+    with atomic_write(os.path.join(args.out, "sweep.npz"), "wb") as fh:
+        np.savez(fh, **{k: v for k, v in result.items() if k != "axes"},
+                 **{f"axis_{k}": np.asarray(v) for k, v in result["axes"].items()})
     files.append(os.path.join(args.out, "sweep.npz"))
     if len(grid["m"]) > 1 and len(grid["b"]) > 1:
         for metric in ("cos_theta_rms", "sdot_rmsd", "phase_margin"):
@@ -307,7 +311,7 @@ def _cmd_tune(args) -> dict:
     out = {"m": result.m, "b": result.b, "objective": result.objective, "start": [args.m0, args.b0],
            "objective_at_start": float(result.history[0, 2]), "steps": args.steps,
            "humans": np.stack([args.kh, args.bh], axis=1).tolist(), "delays": list(args.t0)}
-    with open(args.output, "w", encoding="utf-8") as fh:
+    with atomic_write(args.output, "w", encoding="utf-8") as fh:
         json.dump(out, fh, indent=2)
     return {"output": args.output, **out}
 

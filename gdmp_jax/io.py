@@ -26,6 +26,7 @@ from typing import NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
+from gdmp_jax._files import atomic_write
 from gdmp_jax.path import GeometricPath, fit_path
 from gdmp_jax.sampling import SpatialSamples, spatial_sampling
 
@@ -160,13 +161,14 @@ def save_primitive(filename: str | os.PathLike, method: str, params) -> None:
     """Write the fitted ``params`` of a registered primitive to an ``.npz`` file.
 
     The archive holds ``format`` (:data:`MODEL_FORMAT`), ``method`` and one array per leaf of
-    ``params`` under ``params/<field>/...``; loading gives back the same bits.
+    ``params`` under ``params/<field>/...``; loading gives back the same bits. The file is
+    written whole or not at all (:func:`gdmp_jax._files.atomic_write`).
     """
     from gdmp_jax.primitives import get
 
     get(method)  # an unknown method is a ValueError naming the known ones
     arrays = {"format": np.array(MODEL_FORMAT), "method": np.array(method), **_to_arrays("params", params, {})}
-    with open(filename, "wb") as fh:
+    with atomic_write(filename, "wb") as fh:
         np.savez(fh, **arrays)
 
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import matplotlib
 
 matplotlib.use("Agg")
@@ -9,6 +11,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from gdmp_jax._files import atomic_write  # noqa: E402
 from gdmp_jax.path import evaluate  # noqa: E402
 
 __all__ = ["plot_spatial_sampling", "plot_spatial_adaptation", "plot_maps", "plot_loop_traces", "plot_nyquist"]
@@ -17,8 +20,11 @@ __all__ = ["plot_spatial_sampling", "plot_spatial_adaptation", "plot_maps", "plo
 def _save(fig, filename, dpi: int = 110) -> str:
     """Lay out, write and close ``fig``; return the file name."""
     fig.tight_layout()
-    fig.savefig(filename, dpi=dpi)
-    plt.close(fig)
+    try:
+        with atomic_write(filename, "wb") as fh:
+            fig.savefig(fh, dpi=dpi, format=os.path.splitext(os.fspath(filename))[1].lstrip(".") or "png")
+    finally:
+        plt.close(fig)
     return str(filename)
 
 

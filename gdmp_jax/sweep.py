@@ -16,6 +16,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from gdmp_jax._files import atomic_write
 from gdmp_jax.hri import LoopConfig, LoopMetrics, loop_params, simulate, validate_params
 from gdmp_jax.path import GeometricPath
 from gdmp_jax.sharding import shard_batch
@@ -109,7 +110,7 @@ def write_csv(filename, result: dict) -> str:
     """One row per grid point: the grid values, then every result array of the grid's shape."""
     axes = result["axes"]
     names = [k for k, v in result.items() if k != "axes" and np.ndim(v) == len(axes)]
-    with open(filename, "w", newline="", encoding="utf-8") as fh:
+    with atomic_write(filename, "w", newline="", encoding="utf-8") as fh:
         writer = csv.writer(fh)
         writer.writerow([*axes, *names])
         for index in itertools.product(*(range(len(v)) for v in axes.values())):

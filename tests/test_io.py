@@ -74,3 +74,35 @@ def test_model_with_joint_path_round_trip(tmp_path, insertion_model, insertion_j
 def load_model_without_joints(tmp_path, model):
     save_model(tmp_path / "plain.npz", model)
     return load_model(tmp_path / "plain.npz")
+
+
+def test_a_failed_write_leaves_the_old_file_byte_for_byte(tmp_path, monkeypatch, insertion_model):
+    """Every output goes through a temporary file moved into place: a write that fails midway
+    (here numpy's writer raises after a partial write) keeps the previous file and leaves no
+    fragment beside it."""
+    from gdmp_jax import cli
+    from gdmp_jax.io import save_model
+
+    target = tmp_path / "out.csv"
+    target.write_text("previous contents\n")
+    model_file = tmp_path / "model.npz"
+    save_model(model_file, insertion_model)
+    before = model_file.read_bytes()
+
+    def broken_savetxt(fh, *args, **kwargs):
+        fh.write("partial")
+        raise OSError("No space left on device")
+
+    def broken_savez(fh, **arrays):
+        fh.write(b"PK partial")
+        raise OSError("No space left on device")
+
+    monkeypatch.setattr(np, "savetxt", broken_savetxt)
+    monkeypatch.setattr(np, "savez", broken_savez)
+    with pytest.raises(OSError):
+        cli._write_csv(target, ["t"], [np.arange(3.0)])
+    with pytest.raises(OSError):
+        save_model(model_file, insertion_model)
+    assert target.read_text() == "previous contents\n"
+    assert model_file.read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["model.npz", "out.csv"]
