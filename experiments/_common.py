@@ -36,11 +36,26 @@ def machine() -> dict:
 
 
 def write_json(name: str, data: dict) -> str:
-    path = out_path(name)
-    with open(path, "w", encoding="utf-8") as fh:
+    """``data`` with the machine, as ``RESULTS/name`` (or at ``name`` when it is a path), whole or not at all."""
+    from gdmp_jax._files import atomic_write
+
+    path = name if os.path.isabs(name) else out_path(name)
+    with atomic_write(path, "w", encoding="utf-8") as fh:
         json.dump({"machine": machine(), **data}, fh, indent=2)
     print(f"wrote {path}")
     return path
+
+
+def demonstration(filename=None):
+    """``(t, y)`` positions of a demonstration file, or of the embedded insertion demonstration."""
+    from gdmp_jax.demos import make_demo
+    from gdmp_jax.io import load_demo
+
+    if filename:
+        t, y = load_demo(filename)
+        return t, y[:, :3]
+    demo = make_demo("insertion")
+    return demo.t, demo.y
 
 
 def best_time(fn, repeat: int = 3) -> float:

@@ -23,18 +23,15 @@ Usage: python experiments/fig09_min_time_comparison.py [--demo FILE] [--delta D]
 """
 
 import argparse
-import json
 import os
 
 import jax.numpy as jnp
 import numpy as np
-from _common import machine, out_path
+from _common import demonstration, out_path, write_json
 
 import matplotlib
 
 from gdmp_jax import primitives as P
-from gdmp_jax.demos import make_demo
-from gdmp_jax.io import load_demo
 from gdmp_jax.min_time import limits
 from gdmp_jax.primitives.timing import canonical, tabulated, temporal_coupling
 from gdmp_jax.sampling import spatial_sampling
@@ -181,12 +178,7 @@ def main() -> None:
     ap.add_argument("--task-amax", type=float, default=1.0, help="acceleration limit ||y''|| [m/s^2] (default 1.0)")
     ap.add_argument("--out", default=out_path("fig09"), help="output folder")
     args = ap.parse_args()
-    if args.demo:
-        t, y = load_demo(args.demo)
-        y = y[:, :3]
-    else:
-        demo = make_demo("insertion")
-        t, y = demo.t, demo.y
+    t, y = demonstration(args.demo)
     os.makedirs(args.out, exist_ok=True)
     v, a = args.task_vmax, args.task_amax
     T_star, solved, trajectories, notes = run_methods(t, y, args.delta, v, a)
@@ -199,11 +191,8 @@ def main() -> None:
     rows = table(methods, T_star)
     files = plot(trajectories, np.asarray(y), methods, rows, v, a, args.out)
     result = {"T_star": T_star, "limits": {"task_vmax": v, "task_amax": a}, "thresholds": THRESHOLDS,
-              "methods": methods, "table": rows, "notes": notes, "figures": files, "machine": machine()}
-    path = os.path.join(args.out, "fig09.json")
-    with open(path + ".tmp", "w", encoding="utf-8") as fh:
-        json.dump(result, fh, indent=2)
-    os.replace(path + ".tmp", path)
+              "methods": methods, "table": rows, "notes": notes, "figures": files}
+    write_json(os.path.abspath(os.path.join(args.out, "fig09.json")), result)
     print(f"T* = {T_star:.3f} s (v_max {v} m/s, a_max {a} m/s^2)")
     print(f"{'method':<8}{'T_f [s]':>9}{'speed':>8}{'acc':>8}{'path rms':>10}{'path max':>10}")
     for name, m in methods.items():
@@ -211,7 +200,6 @@ def main() -> None:
               f"{1e3 * m['path_rms_m']:>8.2f}mm{1e3 * m['path_max_m']:>8.2f}mm")
     for key, note in notes.items():
         print(f"{key}: {note}")
-    print(f"wrote {path}")
 
 
 if __name__ == "__main__":

@@ -26,7 +26,6 @@ Usage: python experiments/fig18_insertion.py [--demo FILE] [--out DIR] [--robot 
 """
 
 import argparse
-import json
 import os
 import time
 
@@ -34,13 +33,11 @@ import jax
 import jax.numpy as jnp
 import matplotlib
 import numpy as np
-from _common import machine, out_path
+from _common import demonstration, out_path, write_json
 
 from gdmp_jax import primitives as P
-from gdmp_jax.demos import make_demo
 from gdmp_jax.guides import METHODS, guide
 from gdmp_jax.hri import LoopConfig, loop_params, simulate
-from gdmp_jax.io import load_demo
 
 HUMANS = ((300.0, 10.0), (800.0, 20.0), (2000.0, 30.0))
 SEEDS = (0, 1, 2)
@@ -99,12 +96,7 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=14.0, help="time limit [s]")
     ap.add_argument("--t0", type=float, default=0.01, help="delay on the robot's command path [s]")
     args = ap.parse_args()
-    if args.demo:
-        t, y = load_demo(args.demo)
-        y = y[:, :3]
-    else:
-        demo = make_demo("insertion")
-        t, y = demo.t, demo.y
+    t, y = demonstration(args.demo)
     os.makedirs(args.out, exist_ok=True)
     fitted = fit_methods(t, y, args.delta)
     path = fitted["gdmp"].path
@@ -141,13 +133,8 @@ def main() -> None:
               f"  ({wall:.1f} s for 36 loops incl. compilation)")
     files = plot(records, methods, np.asarray(y), args.out)
     result = {"methods": methods, "robot": args.robot, "t0_s": args.t0, "holes": holes.tolist(), "humans": HUMANS, "seeds": list(SEEDS),
-              "time_limit_s": args.duration, "speed_m_s": args.speed, "wall_s_per_method": walls, "figures": files,
-              "machine": machine()}
-    target = os.path.join(args.out, "fig19.json")
-    with open(target + ".tmp", "w", encoding="utf-8") as fh:
-        json.dump(result, fh, indent=2)
-    os.replace(target + ".tmp", target)
-    print(f"wrote {target}")
+              "time_limit_s": args.duration, "speed_m_s": args.speed, "wall_s_per_method": walls, "figures": files}
+    write_json(os.path.abspath(os.path.join(args.out, "fig19.json")), result)
 
 
 def plot(records, methods, demo_y, out_dir):
