@@ -148,15 +148,6 @@ def _from_arrays(prefix: str, kind, arrays: dict):
     return float(value) if kind is float else jnp.asarray(value)
 
 
-def _params_type(method: str):
-    from gdmp_jax.primitives.aldmp import ALDMPParams
-    from gdmp_jax.primitives.classical import DMPParams
-    from gdmp_jax.primitives.rdmp import RDMPParams
-
-    return {"gdmp": GDMPModel, "dmp": DMPParams, "tcdmp": DMPParams, "ssdmp": DMPParams, "rdmp": RDMPParams,
-            "dmp_p": RDMPParams, "aldmp": ALDMPParams}[method]
-
-
 def save_primitive(filename: str | os.PathLike, method: str, params) -> None:
     """Write the fitted ``params`` of a registered primitive to an ``.npz`` file.
 
@@ -194,8 +185,7 @@ def load_primitive(filename: str | os.PathLike):
         if version != MODEL_FORMAT:
             raise ValueError(f"model file {name!r} has format {version}, expected {MODEL_FORMAT}: fit it again")
         method = str(arrays["method"])
-        get(method)
-        params = _from_arrays("params", _params_type(method), arrays)
+        params = _from_arrays("params", get(method).params_type, arrays)
     except KeyError as exc:
         raise ValueError(f"model file {name!r} lacks the field {exc.args[0]!r}") from exc
     return method, params

@@ -545,8 +545,8 @@ def min_time_phase(path: GeometricPath, lim: Limits, eta=None, joint_path: Geome
     if exact:
         if concrete:
             _check_grid(path, joint_path, int(n_intervals))
-        out = _exact(path, eta, joint_path, lim, batch_shape, shared, static["active"], int(n_intervals),
-                     n_cells * oversample + 1)
+        out = _exact(path, eta, joint_path, lim, batch_dims=len(batch_shape), shared=shared, active=static["active"],
+                     n_intervals=int(n_intervals), n_samples=n_cells * oversample + 1)
         if concrete and not np.all(np.asarray(out.T_f) < 1e100):
             raise ValueError("the limits admit no motion along the path (the controllable sets shrink to rest): "
                              "check that every limit is consistent with standing still and moving")
@@ -580,14 +580,9 @@ def _check_grid(path: GeometricPath, joint_path, n_intervals: int) -> None:
                              f"{turn:.2f} of its norm between grid points (at most {GRID_TURN_MAX}); use n_intervals >= {needed}")
 
 
-def _exact(path, eta, joint_path, lim, batch_shape, shared, active, n_intervals: int, n_samples: int) -> MinTimePhase:
-    """:func:`gdmp_jax.topp.topp` over the batch (one ``vmap``), sampled uniformly in time."""
-    return _exact_jit(path, eta, joint_path, lim, batch_dims=len(batch_shape), shared=shared, active=active,
-                      n_intervals=n_intervals, n_samples=n_samples)
-
-
 @functools.partial(jax.jit, static_argnames=("batch_dims", "shared", "active", "n_intervals", "n_samples"))
-def _exact_jit(path, eta, joint_path, lim, batch_dims, shared, active, n_intervals, n_samples):
+def _exact(path, eta, joint_path, lim, batch_dims, shared, active, n_intervals, n_samples) -> MinTimePhase:
+    """:func:`gdmp_jax.topp.topp` over the batch (one ``vmap``), sampled uniformly in time."""
     from gdmp_jax.topp import sample_uniform, topp
 
     def single(path_, eta_, joint_path_, lim_):

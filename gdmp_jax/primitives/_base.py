@@ -140,6 +140,7 @@ class Primitive(NamedTuple):
     demonstrated : ``params -> Task``, the demonstrated start and goal.
     check_task : ``(params, task) -> None``: host-side checks (``ValueError``).
     reversible : whether a timing law may drive the phase backwards.
+    params_type : the NamedTuple class of ``params`` (model files rebuild it by its fields).
     """
 
     name: str
@@ -149,6 +150,7 @@ class Primitive(NamedTuple):
     demonstrated: Callable
     check_task: Callable
     reversible: bool
+    params_type: type
 
 
 class Trajectory(NamedTuple):

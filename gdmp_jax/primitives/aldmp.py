@@ -117,4 +117,5 @@ def aldmp_primitive() -> Primitive:
         demonstrated=lambda p: path_task(p.path),
         check_task=lambda p, task: check_path_task(p.path, task),
         reversible=True,
+        params_type=ALDMPParams,
     )

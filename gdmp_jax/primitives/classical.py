@@ -31,6 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from gdmp_jax import _validation
+from gdmp_jax.phase import _gaussian_kernels
 from gdmp_jax.primitives._base import PhaseState, Primitive, Reference, Task
 from gdmp_jax.primitives.timing import canonical, speed_scaled, temporal_coupling
 
@@ -78,10 +79,7 @@ def smoothed_demo(t, y, smoothing: float = 0.02):
     grid = t[0] + dt * np.arange(int(math.floor((t[-1] - t[0]) / dt + 1e-9)) + 1)
     y = np.column_stack([np.interp(grid, t, col) for col in y.T])
     if smoothing > 0:
-        radius = max(1, int(math.ceil(4 * smoothing / dt)))
-        x = np.arange(-radius, radius + 1) * dt
-        kernel = np.exp(-0.5 * (x / smoothing) ** 2)
-        kernel /= kernel.sum()
+        radius, kernel, _, _ = _gaussian_kernels(smoothing, dt)
         padded = np.concatenate([np.repeat(y[:1], radius, 0), y, np.repeat(y[-1:], radius, 0)])
         y = np.column_stack([np.convolve(col, kernel, mode="valid") for col in padded.T])
     ydot = np.gradient(y, dt, axis=0)
@@ -182,6 +180,7 @@ def classical_primitives() -> tuple[Primitive, ...]:
             demonstrated=lambda params: Task(start=params.start, goal=params.goal),
             check_task=_check_task,
             reversible=False,
+            params_type=DMPParams,
         )
 
     return (

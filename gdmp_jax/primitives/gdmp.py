@@ -85,12 +85,13 @@ def path_primitive(gains: Gains) -> Primitive:
         demonstrated=path_task,
         check_task=check_path_task,
         reversible=True,
+        params_type=GeometricPath,
     )
 
 
 def gdmp_primitive(gains: Gains | None = None) -> Primitive:
     """The GDMP primitive with transformation gains ``gains`` (default alpha = 40, beta = 10)."""
-    from gdmp_jax.io import fit_model
+    from gdmp_jax.io import GDMPModel, fit_model
     from gdmp_jax.phase import original_phase
 
     on_path = path_primitive(default_gains(3) if gains is None else gains)
@@ -111,4 +112,5 @@ def gdmp_primitive(gains: Gains | None = None) -> Primitive:
         demonstrated=lambda model: path_task(model.path),
         check_task=lambda model, task: check_path_task(model.path, task),
         reversible=True,
+        params_type=GDMPModel,
     )

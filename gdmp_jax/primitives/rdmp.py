@@ -85,4 +85,5 @@ def rdmp_primitive(name: str = "rdmp", fit=fit_rdmp) -> Primitive:
         demonstrated=lambda p: path_task(p.path),
         check_task=lambda p, task: check_path_task(p.path, task),
         reversible=True,
+        params_type=RDMPParams,
     )
