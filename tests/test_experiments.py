@@ -1,0 +1,46 @@
+"""The comparison experiments run end to end and write the JSON their issues name."""
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def run_script(name, tmp_path, *args):
+    env = {**os.environ, "GDMP_RESULTS": str(tmp_path)}
+    out = subprocess.run([sys.executable, os.path.join(ROOT, "experiments", name), "--out", str(tmp_path), *args],
+                         capture_output=True, text=True, env=env, timeout=900)
+    assert out.returncode == 0, out.stderr[-2000:]
+
+
+def test_fig09_measures_every_method_and_derives_its_table(tmp_path):
+    run_script("fig09_min_time_comparison.py", tmp_path)
+    result = json.loads((tmp_path / "fig09.json").read_text())
+    assert result["T_star"] > 0 and set(result["limits"]) == {"task_vmax", "task_amax"}
+    keys = {"T_f", "max_speed_ratio", "max_acc_ratio", "path_rms_m", "path_max_m"}
+    assert {"gdmp", "dmp", "tcdmp", "rdmp", "dmp_p"} <= set(result["methods"])
+    for name, m in result["methods"].items():
+        assert keys <= set(m), name
+        row = result["table"][name]
+        assert row["constraint satisfaction"] == (max(m["max_speed_ratio"], m["max_acc_ratio"]) <= 1.02)
+        assert row["trajectory reproduction"] == (m["path_max_m"] <= 5e-3)
+    assert max(result["methods"]["gdmp"]["max_speed_ratio"], result["methods"]["gdmp"]["max_acc_ratio"]) <= 1.02
+    assert result["methods"]["dmp"]["max_speed_ratio"] > 1.5  # the time-scaled DMP ignores the limits
+    for png in ("fig09a_paths.png", "fig09b_z_profiles.png", "fig09c_table.png"):
+        assert (tmp_path / png).stat().st_size > 0
+
+
+@pytest.mark.parametrize("robot", ["ideal"])
+def test_fig18_writes_fig19_for_every_method(tmp_path, robot):
+    run_script("fig18_insertion.py", tmp_path, "--robot", robot, "--duration", "8")
+    result = json.loads((tmp_path / "fig19.json").read_text())
+    keys = {"completed_fraction", "error_mean_m", "normal_force_mean_N", "completion_time_s", "reversible"}
+    assert {"gdmp", "rdmp", "ssdmp", "aldmp"} <= set(result["methods"])
+    for name, m in result["methods"].items():
+        assert keys <= set(m), name
+    assert result["methods"]["gdmp"]["completed_fraction"] == 1.0 and result["methods"]["gdmp"]["reversible"]
+    assert result["methods"]["rdmp"]["completed_fraction"] == 0.0
