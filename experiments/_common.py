@@ -7,8 +7,10 @@ import os
 import platform
 import time
 
-import gdmp_jax  # noqa: F401  (XLA flags and float64 before jax is used)
+import gdmp_jax  # noqa: F401  (the XLA flags, before jax is used)
 import jax
+
+jax.config.update("jax_enable_x64", True)  # an entry point: the experiments compute in float64
 
 RESULTS = os.environ.get("GDMP_RESULTS", os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "results"))
 

@@ -29,7 +29,6 @@ import jax.numpy as jnp
 import numpy as np
 from _common import demonstration, out_path, write_json
 
-import matplotlib
 
 from gdmp_jax import primitives as P
 from gdmp_jax.min_time import limits
@@ -124,23 +123,22 @@ def table(methods, T_star):
 
 
 def plot(trajectories, demo_y, methods, rows, v, a, out_dir):
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure
+
+    from gdmp_jax.plots import equal_axes_3d, save_figure, subplots
 
     files = []
-    fig = plt.figure(figsize=(7, 6))
+    fig = Figure(figsize=(7, 6))
     ax = fig.add_subplot(projection="3d")
     ax.plot(*demo_y[::20].T, "k", lw=2, label="demonstration")
     for name, tr in trajectories.items():
         ax.plot(*np.asarray(tr.y).T, lw=1, label=name)
-    ax.set_box_aspect(np.ptp(demo_y, axis=0))
+    equal_axes_3d(ax, np.concatenate([demo_y] + [np.asarray(tr.y) for tr in trajectories.values()]))
     ax.set(xlabel="x [m]", ylabel="y [m]", zlabel="z [m]", title="Fig. 9a: paths under the limits (25)")
     ax.legend(fontsize=7)
-    files.append(os.path.join(out_dir, "fig09a_paths.png"))
-    fig.savefig(files[-1], dpi=120)
-    plt.close(fig)
+    files.append(save_figure(fig, os.path.join(out_dir, "fig09a_paths.png"), dpi=120))
 
-    fig, axes = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
+    fig, axes = subplots(3, 1, figsize=(8, 8), sharex=True)
     for name, tr in trajectories.items():
         t = np.asarray(tr.t)
         for ax, values in zip(axes, (tr.y, tr.ydot, tr.yddot)):
@@ -152,21 +150,17 @@ def plot(trajectories, demo_y, methods, rows, v, a, out_dir):
     axes[1].set(ylabel="z' [m/s]")
     axes[2].set(ylabel="z'' [m/s^2]", xlabel="t [s]")
     axes[0].legend(fontsize=7, ncol=3)
-    files.append(os.path.join(out_dir, "fig09b_z_profiles.png"))
-    fig.savefig(files[-1], dpi=120)
-    plt.close(fig)
+    files.append(save_figure(fig, os.path.join(out_dir, "fig09b_z_profiles.png"), dpi=120))
 
     columns = list(next(iter(rows.values())))
-    fig, ax = plt.subplots(figsize=(9, 0.5 + 0.4 * len(rows)))
+    fig, ax = subplots(figsize=(9, 0.5 + 0.4 * len(rows)))
     ax.axis("off")
     cells = [["yes" if rows[n][c] else "no" for c in columns] + [f"{methods[n]['T_f']:.2f}"] for n in rows]
     tab = ax.table(cellText=cells, rowLabels=list(rows), colLabels=columns + ["T_f [s]"], loc="center")
     tab.scale(1, 1.4)
     ax.set_title("Fig. 9c (reproduction: path error <= 5 mm; constraints: ratios <= 1.02; optimal: T_f <= 1.02 T*)",
                  fontsize=8)
-    files.append(os.path.join(out_dir, "fig09c_table.png"))
-    fig.savefig(files[-1], dpi=120, bbox_inches="tight")
-    plt.close(fig)
+    files.append(save_figure(fig, os.path.join(out_dir, "fig09c_table.png"), dpi=120, bbox_inches="tight"))
     return files
 
 

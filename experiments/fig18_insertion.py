@@ -31,7 +31,6 @@ import time
 
 import jax
 import jax.numpy as jnp
-import matplotlib
 import numpy as np
 from _common import demonstration, out_path, write_json
 
@@ -138,37 +137,33 @@ def main() -> None:
 
 
 def plot(records, methods, demo_y, out_dir):
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure
+
+    from gdmp_jax.plots import equal_axes_3d, save_figure, subplots
 
     files = []
-    fig = plt.figure(figsize=(12, 7))
+    fig = Figure(figsize=(12, 7))
     for k, (name, rec) in enumerate(records.items()):
         ax = fig.add_subplot(2, 3, k + 1, projection="3d")
         y_m = np.asarray(rec.y_m)[0]
         force = np.linalg.norm(np.asarray(rec.force)[0], axis=-1)
         ax.plot(*demo_y[::20].T, color="0.6", lw=1)
         points = ax.scatter(*y_m[::20].T, c=force[::20], cmap="viridis", s=2, vmin=0, vmax=30)
-        ax.set_box_aspect(np.ptp(demo_y, axis=0))
+        equal_axes_3d(ax, np.concatenate([demo_y, y_m]))
         ax.set_title(name)
     fig.colorbar(points, ax=fig.axes, shrink=0.6, label="||F_h|| [N]")
     fig.suptitle("Fig. 18: executions (first hole, first arm, seed 0), coloured by the human force")
-    files.append(os.path.join(out_dir, "fig18_executions.png"))
-    fig.savefig(files[-1], dpi=110)
-    plt.close(fig)
+    files.append(save_figure(fig, os.path.join(out_dir, "fig18_executions.png"), tight=False))
 
     names = list(methods)
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.5))
+    fig, axes = subplots(1, 2, figsize=(10, 3.5))
     axes[0].bar(names, [1e3 * (methods[n]["error_mean_m"] or np.nan) for n in names])
     axes[0].set(ylabel="mean ||e|| [mm]", title="Fig. 19a: tracking error")
     axes[1].bar(names, [methods[n]["normal_force_mean_N"] or np.nan for n in names])
     axes[1].set(ylabel="mean ||F_h|| - |F_t| [N]", title="Fig. 19a: force not along the motion")
-    fig.tight_layout()
-    files.append(os.path.join(out_dir, "fig19a_metrics.png"))
-    fig.savefig(files[-1], dpi=110)
-    plt.close(fig)
+    files.append(save_figure(fig, os.path.join(out_dir, "fig19a_metrics.png")))
 
-    fig, ax = plt.subplots(figsize=(8, 0.6 + 0.4 * len(names)))
+    fig, ax = subplots(figsize=(8, 0.6 + 0.4 * len(names)))
     ax.axis("off")
     cells = [["yes" if methods[n]["reversible"] else "no", "yes" if methods[n]["completed_fraction"] >= 0.75 else "no",
               f"{methods[n]['completed_fraction']:.2f}"] for n in names]
@@ -176,9 +171,7 @@ def plot(records, methods, demo_y, out_dir):
              loc="center").scale(1, 1.4)
     ax.set_title("Fig. 19b (reversible: out by > 5 cm, then back within 2 cm of the start, in >= 3 of 4 runs)",
                  fontsize=8)
-    files.append(os.path.join(out_dir, "fig19b_table.png"))
-    fig.savefig(files[-1], dpi=110, bbox_inches="tight")
-    plt.close(fig)
+    files.append(save_figure(fig, os.path.join(out_dir, "fig19b_table.png"), bbox_inches="tight"))
     return files
 
 

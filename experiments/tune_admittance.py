@@ -14,10 +14,10 @@ import jax.numpy as jnp
 import numpy as np
 from _common import out_path, write_json
 
-import matplotlib.pyplot as plt
 from gdmp_jax.demos import make_demo
 from gdmp_jax.hri import LoopConfig
 from gdmp_jax.io import fit_model
+from gdmp_jax.plots import save_figure, subplots
 from gdmp_jax.stability import margins
 from gdmp_jax.tuning import admittance_objective, grid_search, humans_by_delays, tune_admittance
 
@@ -47,7 +47,7 @@ def main() -> None:
     pm_tuned = np.asarray(margins(tuned.m, tuned.b, batch.robot.t0, batch.human.k_h, batch.human.b_h).phase_margin)
     step_m, step_b = m_grid[1] - m_grid[0], b_grid[1] - b_grid[0]
 
-    fig, axes = plt.subplots(1, 2, figsize=(12, 5))
+    fig, axes = subplots(1, 2, figsize=(12, 5))
     mesh = axes[0].pcolormesh(m_grid, b_grid, values.T, shading="auto")
     fig.colorbar(mesh, ax=axes[0], label="J(m, b)")
     pm_min = np.min(np.asarray(margins(m_grid[:, None, None], b_grid[None, :, None], batch.robot.t0, batch.human.k_h, batch.human.b_h).phase_margin), axis=-1)
@@ -61,10 +61,7 @@ def main() -> None:
     axes[0].legend(fontsize=8)
     axes[0].set_title("objective (Fig. 12-like)")
     axes[1].set_title("phase margin (Fig. 16-like)")
-    fig.tight_layout()
-    figure = out_path("tune_admittance.png")
-    fig.savefig(figure, dpi=100)
-    plt.close(fig)
+    figure = save_figure(fig, out_path("tune_admittance.png"), dpi=100)
     write_json("tune_admittance.json", {
         "figure": figure,
         "tuned": {"m": tuned.m, "b": tuned.b, "objective": tuned.objective, "min_phase_margin_deg": float(pm_tuned.min())},

@@ -1,18 +1,16 @@
 """gdmp_jax: Geometric (phase-independent) Dynamic Movement Primitives in JAX.
 
-Importing the package enables 64-bit floats in JAX (``jax_enable_x64``) so that float64
-inputs stay float64 (fits, optimisation, stability); float32 inputs stay float32. On jaxlib
-< 0.11 it also disables XLA:CPU's fusion emitter (see :mod:`gdmp_jax._xla_flags`), which only
-takes effect when ``gdmp_jax`` is imported before ``jax``.
+Importing the package changes no JAX or matplotlib setting. Every function computes in the
+dtype of its inputs; for float64 (which the minimum-time solver needs) call
+``jax.config.update("jax_enable_x64", True)`` before creating arrays, as the ``gdmp`` command
+line, the experiments and the tests do. The one exception is documented: on jaxlib < 0.11
+importing the package adds ``--xla_cpu_use_fusion_emitters=false`` to ``XLA_FLAGS`` (see
+:mod:`gdmp_jax._xla_flags`), which only takes effect when ``gdmp_jax`` is imported before ``jax``.
 """
 
 from gdmp_jax import _xla_flags
 
 _xla_flags.configure()
-
-import jax  # noqa: E402
-
-jax.config.update("jax_enable_x64", True)
 
 from gdmp_jax.basis import RBFBasis, authors_basis, basis_functions  # noqa: E402
 from gdmp_jax.demos import Demonstration, make_demo  # noqa: E402

@@ -33,6 +33,13 @@ def as_finite(name: str, value, ndim: int | None = None, min_ndim: int | None = 
     return arr
 
 
+def require_float64(what: str) -> None:
+    """Raise ``ValueError`` unless JAX computes in float64 (``jax_enable_x64``)."""
+    if not jax.config.jax_enable_x64:
+        raise ValueError(f"{what} needs float64: call jax.config.update(\"jax_enable_x64\", True) before "
+                         f"creating arrays (importing gdmp_jax leaves JAX's settings as they are)")
+
+
 def positive(name: str, value, allow_zero: bool = False) -> np.ndarray:
     """Check that ``value`` is finite and > 0 (or >= 0) everywhere."""
     arr = as_finite(name, value)

@@ -1,25 +1,36 @@
 """The ``gdmp`` command line. Run ``gdmp --help`` or ``gdmp SUBCOMMAND --help``.
 
-Every bad input ends in one line ``gdmp: error: ...`` on stderr and exit code 2.
+Every bad input ends in one line ``gdmp: error: ...`` on stderr and exit code 2, before any
+output is touched: output paths are checked first, files are written whole or not at all, and
+a result that is not finite is not written. Warnings are one line ``gdmp: warning: ...``. Each
+subcommand prints a short summary; ``--json`` prints its JSON instead. The command line computes
+in float64 (it turns ``jax_enable_x64`` on; importing the package does not).
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import time
+import warnings
 
 import numpy as np
 
-from gdmp_jax._files import atomic_write
+from gdmp_jax._files import atomic_write, check_output, check_output_folder, json_text, write_json
 
 __all__ = ["main"]
+
+#: The most lines of the human summary a command prints.
+SUMMARY_LINES = 40
 
 
 def _write_csv(filename, header, columns) -> None:
     table = np.column_stack([np.asarray(c, dtype=float) for c in columns])
+    if not np.all(np.isfinite(table)):
+        bad = np.argwhere(~np.isfinite(table))[0]
+        raise ValueError(f"the result holds a non-finite value (row {bad[0] + 1}, column {header[bad[1]]}): "
+                         f"{filename} was not written")
     with atomic_write(filename, "w", encoding="utf-8") as fh:
         np.savetxt(fh, table, delimiter=",", header=",".join(header), comments="", fmt="%.10g")
 
@@ -224,8 +235,7 @@ def _cmd_demo(args) -> dict:
         "figures": figures,
         "wall_time_s": round(time.perf_counter() - start_time, 2),
     }
-    with atomic_write(os.path.join(args.out, "summary.json"), "w", encoding="utf-8") as fh:
-        json.dump(summary, fh, indent=2)
+    write_json(os.path.join(args.out, "summary.json"), summary)
     print(f"wrote {len(figures)} figures, model.npz and summary.json to {os.path.abspath(args.out)}", file=sys.stderr)
     return summary
 
@@ -269,6 +279,8 @@ def _cmd_sweep(args) -> dict:
     from gdmp_jax.sweep import margin_map, sweep_loops, write_csv
 
     os.makedirs(args.out, exist_ok=True)
+    if not 0 <= args.stop_at <= 1:
+        raise ValueError(f"--stop-at must lie in [0, 1] (a fraction of s_f), got {args.stop_at:g}")
     path = _task_path(args.model)
     grid = {"m": _axis("m", args.m), "b": _axis("b", args.b), "t0": _axis("t0", args.t0),
             "k_h": _axis("kh", args.kh), "b_h": _axis("bh", args.bh)}
@@ -301,6 +313,10 @@ def _cmd_tune(args) -> dict:
     from gdmp_jax.tuning import Weights, humans_by_delays, tune_admittance
 
     path = _task_path(args.model)
+    if not 0 <= args.stop_at <= 1:
+        raise ValueError(f"--stop-at must lie in [0, 1] (a fraction of s_f), got {args.stop_at:g}")
+    if args.steps < 1:
+        raise ValueError(f"--steps must be >= 1, got {args.steps}")
     if len(args.kh) != len(args.bh):
         raise ValueError(f"--kh and --bh must list the same number of humans, got {len(args.kh)} and {len(args.bh)}")
     batch = humans_by_delays(path, np.stack([args.kh, args.bh], axis=1), args.t0, speed=args.speed,
@@ -311,30 +327,42 @@ def _cmd_tune(args) -> dict:
     out = {"m": result.m, "b": result.b, "objective": result.objective, "start": [args.m0, args.b0],
            "objective_at_start": float(result.history[0, 2]), "steps": args.steps,
            "humans": np.stack([args.kh, args.bh], axis=1).tolist(), "delays": list(args.t0)}
-    with atomic_write(args.output, "w", encoding="utf-8") as fh:
-        json.dump(out, fh, indent=2)
+    write_json(args.output, out)
     return {"output": args.output, **out}
 
 
+class _UsageError(ValueError):
+    """A bad flag or argument, reported as one line like every other bad input."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """``argparse`` whose errors are one line ``gdmp: error: ...`` and exit code 2 (see :func:`main`)."""
+
+    def error(self, message):
+        raise _UsageError(f"{message} (see '{self.prog} --help')")
+
+
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="gdmp", description="Geometric DMPs: spatial sampling, fitting, reproduction.")
+    parser = _Parser(prog="gdmp", description="Geometric DMPs: spatial sampling, fitting, reproduction.")
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("--json", action="store_true", help="print the result as JSON instead of a summary")
     sub = parser.add_subparsers(dest="command", required=True)
 
-    p = sub.add_parser("demo", help="the main job on an embedded demonstration: sample, fit, reproduce, adapt")
+    p = sub.add_parser("demo", parents=[common], help="the main job on an embedded demonstration: sample, fit, reproduce, adapt")
     p.add_argument("--out", default="gdmp_demo", help="output folder (default: gdmp_demo)")
     p.add_argument("--kind", default="insertion", choices=["insertion", "curve"], help="embedded demonstration")
     p.add_argument("--seed", type=int, default=0, help="tremor seed")
     p.add_argument("--delta", type=float, default=0.006, help="spatial period Delta [m] (default 0.006)")
-    p.set_defaults(run=_cmd_demo)
+    p.set_defaults(run=_cmd_demo, folders=("out",))
 
-    p = sub.add_parser("sample", help="spatially sample a demonstration file (Alg. 1)")
+    p = sub.add_parser("sample", parents=[common], help="spatially sample a demonstration file (Alg. 1)")
     p.add_argument("demo", help="demonstration file (.csv, .npy, .mat)")
     p.add_argument("--delta", type=float, required=True, help="spatial period Delta [m]")
     p.add_argument("--append-last", action="store_true", help="append the final raw point")
     p.add_argument("-o", "--output", required=True, help="output CSV: t,s, then the sample columns")
-    p.set_defaults(run=_cmd_sample)
+    p.set_defaults(run=_cmd_sample, outputs=("output",), inputs=("demo",))
 
-    p = sub.add_parser("fit", help="fit a GDMP (or a baseline DMP: --method) to a demonstration file and save it")
+    p = sub.add_parser("fit", parents=[common], help="fit a GDMP (or a baseline DMP: --method) to a demonstration file and save it")
     p.add_argument("demo", help="demonstration file (.csv, .npy, .mat)")
     p.add_argument("--method", default="gdmp", metavar="NAME",
                    help="gdmp (default), dmp, tcdmp, ssdmp, rdmp, dmp_p or aldmp")
@@ -346,9 +374,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--append-last", action="store_true", help="append the final raw point")
     p.add_argument("--panda", action="store_true", help="add the Panda joint path q*(s) by IK (for 'gdmp plan --panda-joint-limits')")
     p.add_argument("-o", "--output", required=True, help="model file (.npz)")
-    p.set_defaults(run=_cmd_fit)
+    p.set_defaults(run=_cmd_fit, outputs=("output",), inputs=("demo",))
 
-    p = sub.add_parser("plan", help="minimum-time phase under phase, task-space and Panda joint limits (eq. 23-26)")
+    p = sub.add_parser("plan", parents=[common], help="minimum-time phase under phase, task-space and Panda joint limits (eq. 23-26)")
     p.add_argument("model", help="model file written by 'gdmp fit'")
     p.add_argument("--sdot-max", type=float, metavar="V", help="phase velocity limit [m/s]")
     p.add_argument("--sddot-max", type=float, metavar="A", help="phase acceleration limit [m/s^2]")
@@ -359,9 +387,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--n-cells", type=int, default=512, help="spline cells in time (a multiple of 16, default 512)")
     p.add_argument("--figures", metavar="DIR", help="also write phase.png and ratios.png to DIR")
     p.add_argument("-o", "--output", required=True, help="output CSV: t,s,sdot,sddot,sdddot")
-    p.set_defaults(run=_cmd_plan)
+    p.set_defaults(run=_cmd_plan, outputs=("output",), inputs=("model",), folders=("figures",))
 
-    p = sub.add_parser("reproduce", help="roll a saved model out under its own clock (the GDMP: the original timing law)")
+    p = sub.add_parser("reproduce", parents=[common], help="roll a saved model out under its own clock (the GDMP: the original timing law)")
     p.add_argument("model", help="model file written by 'gdmp fit' (any method)")
     p.add_argument("--duration", type=float, help="time-scale the motion to this duration [s]")
     p.add_argument("--settle", type=float, default=0.0, help="extra seconds at the end, the phase at rest")
@@ -370,9 +398,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--goal", type=float, nargs=3, metavar=("X", "Y", "Z"), help="new goal")
     p.add_argument("--dt", type=float, default=1e-3, help="time step [s] (default 0.001)")
     p.add_argument("-o", "--output", required=True, help="output CSV: t,x,y,z, velocities, accelerations")
-    p.set_defaults(run=_cmd_reproduce)
+    p.set_defaults(run=_cmd_reproduce, outputs=("output",), inputs=("model",))
 
-    p = sub.add_parser("margin", help="phase margin, delay margin and crossover of the HIL loop (eq. 41)")
+    p = sub.add_parser("margin", parents=[common], help="phase margin, delay margin and crossover of the HIL loop (eq. 41)")
     p.add_argument("--m", type=float, required=True, help="admittance mass [kg]")
     p.add_argument("--b", type=float, required=True, help="admittance damping [N s/m]")
     p.add_argument("--t0", type=float, default=0.0, help="robot delay [s]")
@@ -380,7 +408,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--bh", type=float, default=10.0, help="human damping [N s/m]")
     p.set_defaults(run=_cmd_margin)
 
-    p = sub.add_parser("sweep", help="batched closed loops over a parameter grid: maps (PNG) and metrics (CSV/NPZ)")
+    p = sub.add_parser("sweep", parents=[common], help="batched closed loops over a parameter grid: maps (PNG) and metrics (CSV/NPZ)")
     axis = dict(type=float, nargs="+", metavar="V")
     p.add_argument("--m", default=[0.2, 4, 10], help="mass: a value or LO HI N (default 0.2 4 10)", **axis)
     p.add_argument("--b", default=[1.7, 34, 10], help="damping: a value or LO HI N (default 1.7 34 10)", **axis)
@@ -396,9 +424,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--dt", type=float, default=1e-3, help="step [s]")
     p.add_argument("--model", help="model file (default: the embedded insertion demonstration)")
     p.add_argument("--out", default="gdmp_sweep", help="output folder")
-    p.set_defaults(run=_cmd_sweep)
+    p.set_defaults(run=_cmd_sweep, inputs=("model",), folders=("out",))
 
-    p = sub.add_parser("tune", help="tune the admittance (m, b) by gradient through the closed loop")
+    p = sub.add_parser("tune", parents=[common], help="tune the admittance (m, b) by gradient through the closed loop")
     p.add_argument("--kh", type=float, nargs="+", default=[300.0, 800.0, 2000.0], help="human stiffnesses [N/m]")
     p.add_argument("--bh", type=float, nargs="+", default=[10.0, 20.0, 30.0], help="human dampings [N s/m], one per --kh")
     p.add_argument("--t0", type=float, nargs="+", default=[0.0, 0.01, 0.02], help="robot delays [s]")
@@ -412,20 +440,60 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, default=4.0, help="simulated time per loop [s]")
     p.add_argument("--model", help="model file (default: the embedded insertion demonstration)")
     p.add_argument("-o", "--output", default="tuned.json", help="output JSON with the tuned (m, b)")
-    p.set_defaults(run=_cmd_tune)
+    p.set_defaults(run=_cmd_tune, outputs=("output",), inputs=("model",))
     return parser
 
 
+def _summary(result, key: str = "") -> list[str]:
+    """``key: value`` lines of a (nested) result; long lists are shown by their length."""
+    if isinstance(result, dict):
+        return [line for k, v in result.items() for line in _summary(v, f"{key}.{k}" if key else str(k))]
+    if isinstance(result, (list, tuple)):
+        if len(result) <= 4 and all(isinstance(v, (int, float, str, bool)) or v is None for v in result):
+            return [f"{key}: {', '.join(_format(v) for v in result)}"]
+        return [f"{key}: [{len(result)} items]"]
+    return [f"{key}: {_format(result)}"]
+
+
+def _format(value) -> str:
+    return f"{value:.6g}" if isinstance(value, float) else str(value)
+
+
+def _check_paths(args) -> None:
+    """Vet every output path of the command before any work (see :func:`gdmp_jax._files.check_output`)."""
+    inputs = [getattr(args, name) for name in getattr(args, "inputs", ())]
+    for name in getattr(args, "outputs", ()):
+        check_output(getattr(args, name), inputs)
+    for name in getattr(args, "folders", ()):
+        if getattr(args, name) is not None:
+            check_output_folder(getattr(args, name))
+
+
 def main(argv=None) -> int:
-    """Entry point of the ``gdmp`` console script; returns the exit code."""
-    parser = _parser()
-    args = parser.parse_args(argv)
-    try:
-        result = args.run(args)
-    except ValueError as exc:
-        print(f"gdmp: error: {exc}", file=sys.stderr)
-        return 2
-    print(json.dumps(result, indent=2))
+    """Entry point of the ``gdmp`` console script; returns the exit code.
+
+    Turns on float64 in JAX (``jax_enable_x64``), as an entry point may.
+    """
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    with warnings.catch_warnings():
+        warnings.showwarning = lambda message, *rest, **kw: print(f"gdmp: warning: {message}", file=sys.stderr)
+        try:
+            args = _parser().parse_args(argv)
+            _check_paths(args)
+            with np.errstate(all="ignore"):  # results are checked to be finite where they are written
+                result = args.run(args)
+        except (ValueError, OSError) as exc:
+            print(f"gdmp: error: {exc}", file=sys.stderr)
+            return 2
+    if args.json:
+        print(json_text(result))
+    else:
+        lines = _summary(result)
+        if len(lines) > SUMMARY_LINES:
+            lines = [*lines[: SUMMARY_LINES - 1], f"... {len(lines) - SUMMARY_LINES + 1} more (--json shows all)"]
+        print("\n".join(lines))
     return 0
 
 

@@ -172,7 +172,7 @@ class LoopMetrics(NamedTuple):
     sdot_peak : max ``|sdot|`` [m/s]. passivity_residual : see the module docstring [J/kg].
     goal_time : first time the hand is within ``LoopConfig.goal_radius`` of the goal (``duration``
     if never) [s]: the completion of the task whatever the phase means.
-    s_final : the final phase [m]. finite : no NaN or inf anywhere in the run.
+    s_final : the final phase [m]. finite : no NaN or inf anywhere in the run or in any metric.
     trajectory : LoopRecord of arrays ``(n_steps, ...)`` with ``LoopConfig(record=True)``, else None.
     """
 
@@ -282,6 +282,10 @@ def loop_params(
     )
 
 
+#: The most time steps one closed loop may take (checked before the scan is built).
+MAX_LOOP_STEPS = 10_000_000
+
+
 def validate_params(params: LoopParams, config: LoopConfig) -> None:
     """Host-side checks of a (batch of) loop parameters; ``ValueError`` naming the argument."""
     adm, rob, hum, task = params
@@ -291,6 +295,17 @@ def validate_params(params: LoopParams, config: LoopConfig) -> None:
     _validation.as_finite("target", task.target)
     _validation.positive("dt", config.dt)
     _validation.positive("duration", config.duration)
+    if config.dt > config.duration:
+        raise ValueError(f"dt={config.dt:g} s exceeds the duration ({config.duration:g} s)")
+    steps = config.duration / config.dt
+    if steps > MAX_LOOP_STEPS:
+        raise ValueError(f"duration={config.duration:g} s at dt={config.dt:g} s is {steps:,.0f} steps per loop, "
+                         f"more than {MAX_LOOP_STEPS:,}: choose a larger dt")
+    m = np.asarray(adm.m, dtype=float)
+    rate = float(np.max(np.maximum(np.sqrt(np.asarray(hum.k_h) / m), (np.asarray(adm.b) + np.asarray(hum.b_h)) / m)))
+    if config.dt * rate > 1:
+        raise ValueError(f"dt={config.dt:g} s is too long for the loop's fastest mode ({rate:.3g} rad/s: "
+                         f"sqrt(K_h / m) or (b + B_h) / m): use dt <= {1 / rate:.3g} s")
     t0_max = float(np.max(np.asarray(rob.t0)))
     if t0_max > config.max_delay + 1e-12:
         raise ValueError(f"t0={t0_max:g} exceeds max_delay={config.max_delay:g}: raise LoopConfig.max_delay")
@@ -479,7 +494,7 @@ def simulate(
     final, trajectory = jax.lax.scan(jax.checkpoint(step) if remat else step, init, jnp.arange(n_steps))
     m = final.sums
     n = jnp.asarray(n_steps, dtype)
-    return LoopMetrics(
+    metrics = LoopMetrics(
         cos_theta_rms=jnp.sqrt(m.cos2 / jnp.maximum(m.cos_n, 1.0)),
         sdot_rmsd=jnp.sqrt(m.rmsd2 / n),
         effort=m.effort / n,
@@ -497,3 +512,5 @@ def simulate(
         finite=m.finite,
         trajectory=trajectory,
     )
+    values = [getattr(metrics, name) for name in LoopMetrics._fields if name not in ("finite", "trajectory")]
+    return metrics._replace(finite=m.finite & jnp.all(jnp.isfinite(jnp.stack(values))))

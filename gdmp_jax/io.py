@@ -21,6 +21,8 @@ from __future__ import annotations
 import os
 import types
 import typing
+import warnings
+import zipfile
 from typing import NamedTuple
 
 import jax.numpy as jnp
@@ -34,6 +36,10 @@ __all__ = ["GDMPModel", "load_demo", "fit_model", "save_model", "load_model", "s
 
 #: Version 2: every method's parameters under ``params/``, with ``method`` recorded.
 MODEL_FORMAT = 2
+
+#: The band of the fitted path's speed ``||y*'(s)||`` (1 for an exact arc-length path) outside
+#: which :func:`fit_model` warns: the fit then bends the arc length (too few or too many RBFs).
+SPEED_BAND = (0.5, 2.0)
 
 
 class GDMPModel(NamedTuple):
@@ -56,9 +62,64 @@ def with_joint_path(model: GDMPModel) -> GDMPModel:
 def _split_columns(name: str, table: np.ndarray):
     if table.ndim != 2 or table.shape[1] not in (4, 8):
         raise ValueError(
-            f"{name}: expected columns t, x, y, z [, qw, qx, qy, qz] (4 or 8 columns), got shape {table.shape}"
+            f"cannot read {name}: expected columns t, x, y, z [, qw, qx, qy, qz] (4 or 8 columns), got shape {table.shape}"
         )
     return table[:, 0], table[:, 1:]
+
+
+def _is_number(cell: str) -> bool:
+    try:
+        float(cell)
+    except ValueError:
+        return False
+    return True
+
+
+def _read_csv(name: str) -> np.ndarray:
+    """The numeric table of a CSV file; line 1 is a header only when none of its cells is a number.
+
+    A byte-order mark is dropped. A first line with numbers and empty or text cells is data with
+    a bad cell, reported with its line and column, never skipped.
+    """
+    with open(name, encoding="utf-8-sig") as fh:
+        lines = [(k, line.strip()) for k, line in enumerate(fh, start=1)]
+    lines = [(k, line) for k, line in lines if line]
+    if lines and not any(_is_number(cell) for cell in lines[0][1].split(",")):
+        lines = lines[1:]
+    if not lines:
+        raise ValueError("no data rows")
+    rows = []
+    for k, line in lines:
+        cells = line.split(",")
+        for column, cell in enumerate(cells, start=1):
+            if not _is_number(cell):
+                raise ValueError(f"line {k}, column {column}: {cell.strip()!r} is not a number")
+        if rows and len(cells) != len(rows[0]):
+            raise ValueError(f"line {k} has {len(cells)} columns, the first data line {len(rows[0])}")
+        rows.append([float(cell) for cell in cells])
+    return np.asarray(rows)
+
+
+def _numeric(value, what: str) -> np.ndarray:
+    """``value`` as a float array; MAT structs, cells and strings are refused by name."""
+    try:
+        return np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{what} is not a numeric matrix (a struct, cell or string?)") from None
+
+
+def _load_npz(name: str) -> dict:
+    """The arrays of an ``.npz`` archive; pickled objects are never loaded."""
+    try:
+        with np.load(name, allow_pickle=False) as data:
+            if not isinstance(data, np.lib.npyio.NpzFile):
+                raise ValueError("not an .npz archive")
+            return {k: data[k] for k in data.files}
+    except (OSError, EOFError, zipfile.BadZipFile, KeyError) as exc:
+        raise ValueError(f"cannot read {name}: {exc or type(exc).__name__}") from None
+    except ValueError as exc:
+        reason = "it holds pickled Python objects, which are never loaded" if "pickle" in str(exc) else str(exc)
+        raise ValueError(f"cannot read {name}: {reason}") from None
 
 
 def load_demo(filename: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
@@ -75,49 +136,53 @@ def load_demo(filename: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
     """
     name = os.fspath(filename)
     ext = os.path.splitext(name)[1].lower()
+    if ext not in (".csv", ".npy", ".mat"):
+        raise ValueError(f"cannot read {name}: unknown extension {ext!r} (use .csv, .npy or .mat)")
     if not os.path.isfile(name):
-        raise ValueError(f"demo file {name!r} does not exist")
+        raise ValueError(f"cannot read {name}: {'it is a folder' if os.path.isdir(name) else 'no such file'}")
     try:
         if ext == ".csv":
-            with open(name, encoding="utf-8") as fh:
-                first = fh.readline()
-            try:
-                [float(v) for v in first.split(",")]
-                has_header = False
-            except ValueError:
-                has_header = True
-            table = np.loadtxt(name, delimiter=",", skiprows=int(has_header), ndmin=2)
+            table = _read_csv(name)
         elif ext == ".npy":
-            table = np.load(name, allow_pickle=False)
-        elif ext == ".mat":
+            table = _numeric(np.load(name, allow_pickle=False), "the array")
+        else:
             from scipy.io import loadmat
 
             data = {k: v for k, v in loadmat(name).items() if not k.startswith("__")}
             if "t" in data and "y" in data:
-                table = np.column_stack([np.ravel(data["t"]), np.asarray(data["y"], dtype=float)])
+                table = np.column_stack([np.ravel(_numeric(data["t"], "'t'")), _numeric(data["y"], "'y'")])
             elif len(data) == 1:
-                table = np.asarray(next(iter(data.values())), dtype=float)
+                key, value = next(iter(data.items()))
+                table = _numeric(value, repr(key))
             else:
                 raise ValueError(f"expected variables 't' and 'y' or a single matrix, found {sorted(data)}")
-        else:
-            raise ValueError(f"unknown extension {ext!r} (use .csv, .npy or .mat)")
     except ValueError as exc:
-        raise ValueError(f"demo file {name!r} is malformed: {exc}") from exc
-    except OSError as exc:
-        raise ValueError(f"demo file {name!r} cannot be read: {exc}") from exc
-    return _split_columns(f"demo file {name!r}", np.asarray(table, dtype=float))
+        reason = "it holds pickled Python objects, which are never loaded" if "pickle" in str(exc) else str(exc)
+        raise ValueError(f"cannot read {name}: {reason}") from None
+    except (OSError, EOFError, UnicodeDecodeError, NotImplementedError) as exc:
+        raise ValueError(f"cannot read {name}: {exc}") from None
+    return _split_columns(name, table)
 
 
 def fit_model(t, y, delta: float, n_basis: int = 22, append_last: bool = False) -> GDMPModel:
     """Spatial sampling (Alg. 1) of the position columns, then the path fit (eq. 10-11).
 
     A 7-column ``y`` is position plus a quaternion, slerp-interpolated at the sample times;
-    the path is fitted to the positions.
+    the path is fitted to the positions. A fit whose speed ``||y*'(s)||`` leaves
+    :data:`SPEED_BAND` gets a ``UserWarning`` with the numbers.
     """
+    from gdmp_jax.path import fit_quality
+
     y = np.asarray(y, dtype=float)
     samples = spatial_sampling(t, y, delta, quaternion=y.shape[-1] == 7, append_last=append_last)
     position = samples._replace(y=samples.y[..., :3])
-    return GDMPModel(path=fit_path(position, n_basis), samples=samples, delta=float(delta))
+    path = fit_path(position, n_basis)
+    quality = fit_quality(path, position)
+    low, high = float(np.min(quality.speed_min)), float(np.max(quality.speed_max))
+    if low < SPEED_BAND[0] or high > SPEED_BAND[1]:
+        warnings.warn(f"the fitted path's speed ||y*'|| spans [{low:.3g}, {high:.3g}], outside {list(SPEED_BAND)} "
+                      f"(1 for an exact arc length): try another n_basis ({n_basis}) or delta ({delta:g})", stacklevel=2)
+    return GDMPModel(path=path, samples=samples, delta=float(delta))
 
 
 def _to_arrays(prefix: str, value, out: dict) -> dict:
@@ -145,7 +210,43 @@ def _from_arrays(prefix: str, kind, arrays: dict):
     if prefix not in arrays:
         raise KeyError(prefix)
     value = arrays[prefix]
-    return float(value) if kind is float else jnp.asarray(value)
+    if value.dtype.kind not in "biuf":
+        raise ValueError(f"{prefix} has dtype {value.dtype}, not a number")
+    if value.dtype.kind == "f" and not np.all(np.isfinite(value)):
+        raise ValueError(f"{prefix} holds non-finite values")
+    if kind is float:
+        if value.ndim:
+            raise ValueError(f"{prefix} must be a scalar, got shape {value.shape}")
+        return float(value)
+    return jnp.asarray(value)
+
+
+def _check_finite(prefix: str, value) -> None:
+    """Refuse to save parameters with a non-finite leaf (a failed fit)."""
+    for key, array in _to_arrays(prefix, value, {}).items():
+        if array.dtype.kind == "f" and not np.all(np.isfinite(array)):
+            raise ValueError(f"the fitted {key} holds non-finite values: the fit failed, nothing was written")
+
+
+def _check_gdmp(model: GDMPModel) -> None:
+    """The structure of a GDMP model: shapes agree, widths > 0, samples increase in ``s`` and ``t``."""
+    path, samples = model.path, model.samples
+    n_basis, d = np.shape(path.weights)[-2:] if np.ndim(path.weights) >= 2 else (0, 0)
+    shapes = {"path/weights": (np.shape(path.weights), (n_basis, d)), "path/basis/centres": (np.shape(path.basis.centres), (n_basis,)),
+              "path/basis/widths": (np.shape(path.basis.widths), (n_basis,)), "path/s_f": (np.shape(path.s_f), ()),
+              "path/start": (np.shape(path.start), (d,)), "path/goal": (np.shape(path.goal), (d,))}
+    for key, (got, want) in shapes.items():
+        if got != want or n_basis < 2:
+            raise ValueError(f"params/{key} has shape {got}, expected {want} with n_basis >= 2")
+    if np.any(np.asarray(path.basis.widths) <= 0) or float(path.s_f) <= 0 or model.delta <= 0:
+        raise ValueError("the RBF widths, s_f and delta must be > 0")
+    count, capacity = int(samples.count), np.shape(samples.s)[-1]
+    if np.shape(samples.t) != (capacity,) or np.shape(samples.y)[:1] != (capacity,) or not 2 <= count <= capacity:
+        raise ValueError(f"params/samples: inconsistent shapes s {np.shape(samples.s)}, t {np.shape(samples.t)}, "
+                         f"y {np.shape(samples.y)} for count {count}")
+    for key in ("s", "t"):
+        if np.any(np.diff(np.asarray(getattr(samples, key))[:count]) <= 0):
+            raise ValueError(f"params/samples/{key} must increase over the {count} samples")
 
 
 def save_primitive(filename: str | os.PathLike, method: str, params) -> None:
@@ -158,6 +259,7 @@ def save_primitive(filename: str | os.PathLike, method: str, params) -> None:
     from gdmp_jax.primitives import get
 
     get(method)  # an unknown method is a ValueError naming the known ones
+    _check_finite("params", params)
     arrays = {"format": np.array(MODEL_FORMAT), "method": np.array(method), **_to_arrays("params", params, {})}
     with atomic_write(filename, "wb") as fh:
         np.savez(fh, **arrays)
@@ -169,25 +271,33 @@ def load_primitive(filename: str | os.PathLike):
     Raises
     ------
     ValueError
-        The file is missing, not an ``.npz`` archive, of another format version, of an unknown
-        method, or lacks a field.
+        ``cannot read PATH: reason``: the file is missing, not an ``.npz`` archive (truncated,
+        text, pickled objects), of another format version or an unknown method, lacks a field,
+        or holds a field of the wrong dtype or shape, non-finite values, or (GDMP) widths
+        <= 0 or samples whose ``s`` or ``t`` do not increase.
     """
     from gdmp_jax.primitives import get
 
     name = os.fspath(filename)
+    if not os.path.isfile(name):
+        raise ValueError(f"cannot read {name}: {'it is a folder' if os.path.isdir(name) else 'no such file'}")
+    arrays = _load_npz(name)
     try:
-        with np.load(name, allow_pickle=False) as data:
-            arrays = {k: data[k] for k in data.files}
-    except (OSError, ValueError, EOFError) as exc:
-        raise ValueError(f"model file {name!r} cannot be read: {exc}") from exc
-    try:
+        if "format" not in arrays or arrays["format"].dtype.kind not in "iu" or arrays["format"].ndim:
+            raise ValueError("not a gdmp model file (no integer 'format' field)")
         version = int(arrays["format"])
         if version != MODEL_FORMAT:
-            raise ValueError(f"model file {name!r} has format {version}, expected {MODEL_FORMAT}: fit it again")
+            raise ValueError(f"format {version}, expected {MODEL_FORMAT}: fit it again")
+        if "method" not in arrays or arrays["method"].dtype.kind != "U" or arrays["method"].ndim:
+            raise ValueError("no 'method' field naming the primitive")
         method = str(arrays["method"])
         params = _from_arrays("params", get(method).params_type, arrays)
+        if method == "gdmp":
+            _check_gdmp(params)
     except KeyError as exc:
-        raise ValueError(f"model file {name!r} lacks the field {exc.args[0]!r}") from exc
+        raise ValueError(f"cannot read {name}: it lacks the field {exc.args[0]!r}") from None
+    except ValueError as exc:
+        raise ValueError(f"cannot read {name}: {exc}") from None
     return method, params
 
 
@@ -206,5 +316,5 @@ def load_model(filename: str | os.PathLike) -> GDMPModel:
     """
     method, model = load_primitive(filename)
     if method != "gdmp":
-        raise ValueError(f"model file {os.fspath(filename)!r} holds a {method!r} model, not a GDMP: use load_primitive")
+        raise ValueError(f"{os.fspath(filename)} holds a {method!r} model, not a GDMP: use load_primitive")
     return model

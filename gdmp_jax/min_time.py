@@ -491,9 +491,11 @@ def min_time_phase(path: GeometricPath, lim: Limits, eta=None, joint_path: Geome
     Raises
     ------
     ValueError
-        No finite limit, joint limits without a joint path, a jerk limit with ``degree = 1``,
+        JAX without float64 (``jax_enable_x64``; a float32 path is solved in float32 only when
+        the user asked for float64 and cast it), no finite limit, joint limits without a joint path, a jerk limit with ``degree = 1``,
         a non-positive ``s_f``, or bad grid sizes.
     """
+    _validation.require_float64("min_time_phase")
     batch_shape = jnp.broadcast_shapes(path.weights.shape[:-2], *(jnp.shape(x) for x in lim[:5]),
                                        *(jnp.shape(x)[:-1] for x in lim[5:]))
     concrete = _validation.is_concrete(lim, path, joint_path, eta)

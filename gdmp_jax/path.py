@@ -96,6 +96,9 @@ def fit_path(samples: SpatialSamples, n_basis: int = 22, make_basis=authors_basi
         counts = np.asarray(samples.count)
         if np.any(counts < 2):
             raise ValueError(f"samples must hold at least 2 valid entries, got count {counts.min()}")
+        if n_basis > counts.min():
+            raise ValueError(f"n_basis ({n_basis}) must not exceed the number of samples ({counts.min()}): "
+                             f"with more weights than samples the least squares (eq. 11) is underdetermined")
     mask = valid_mask(samples)
     fit = over_leading(lambda s, y, m, c: _fit_single(s, y, m, c, int(n_basis), make_basis), jnp.ndim(samples.count))
     return fit(samples.s, samples.y, mask, samples.count)

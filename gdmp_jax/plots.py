@@ -1,31 +1,54 @@
-"""Figures as PNG files (matplotlib, Agg backend)."""
+"""Figures as PNG files.
+
+The figures are :class:`matplotlib.figure.Figure` objects drawn without ``pyplot``, so that
+nothing here selects a backend or keeps global figure state: importing this module leaves the
+user's matplotlib set-up as it was.
+"""
 
 from __future__ import annotations
 
 import os
 
-import matplotlib
+import numpy as np
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
+from gdmp_jax._files import atomic_write
+from gdmp_jax.path import evaluate
 
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from gdmp_jax._files import atomic_write  # noqa: E402
-from gdmp_jax.path import evaluate  # noqa: E402
-
-__all__ = ["plot_spatial_sampling", "plot_spatial_adaptation", "plot_maps", "plot_loop_traces", "plot_nyquist"]
+__all__ = ["equal_axes_3d", "plot_spatial_sampling", "plot_spatial_adaptation", "plot_maps",
+           "plot_loop_traces", "plot_nyquist", "save_figure", "subplots"]
 
 
-def _save(fig, filename, dpi: int = 110) -> str:
-    """Lay out, write and close ``fig``; return the file name."""
-    fig.tight_layout()
-    try:
-        with atomic_write(filename, "wb") as fh:
-            fig.savefig(fh, dpi=dpi, format=os.path.splitext(os.fspath(filename))[1].lstrip(".") or "png")
-    finally:
-        plt.close(fig)
+def subplots(nrows: int = 1, ncols: int = 1, figsize=None, **kwargs):
+    """``(fig, axes)`` as :func:`matplotlib.pyplot.subplots` gives them, without ``pyplot``."""
+    fig = Figure(figsize=figsize)
+    return fig, fig.subplots(nrows, ncols, **kwargs)
+
+
+def save_figure(fig, filename, dpi: int = 110, tight: bool = True, **savefig) -> str:
+    """Lay out ``fig`` (``tight``) and write it to ``filename``, whole or not at all.
+
+    ``savefig`` goes to :meth:`Figure.savefig` (e.g. ``bbox_inches="tight"``). Returns the name.
+    """
+    if tight:
+        fig.tight_layout()
+    with atomic_write(filename, "wb") as fh:
+        fig.savefig(fh, dpi=dpi, format=os.path.splitext(os.fspath(filename))[1].lstrip(".") or "png", **savefig)
     return str(filename)
+
+
+def equal_axes_3d(ax, points) -> None:
+    """Give the 3-D axes ``ax`` one scale on x, y and z: a cube around ``points`` (..., 3).
+
+    Without it matplotlib stretches each axis to its own data range, so a sphere is drawn as an
+    ellipsoid and distances along z cannot be compared with those along x.
+    """
+    pts = np.asarray(points, dtype=float).reshape(-1, 3)
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    centre, half = 0.5 * (lo + hi), 0.5 * max(float(np.max(hi - lo)), 1e-9)
+    ax.set(xlim=(centre[0] - half, centre[0] + half), ylim=(centre[1] - half, centre[1] + half),
+           zlim=(centre[2] - half, centre[2] + half))
+    ax.set_box_aspect((1.0, 1.0, 1.0))
 
 
 def _valid(samples):
@@ -44,7 +67,7 @@ def plot_spatial_sampling(t, y, samples, path, filename, coarse=None) -> str:
     s, ys, ts = _valid(samples)
     grid = np.linspace(0.0, float(path.s_f), 400)
     fitted = np.asarray(evaluate(path, grid, order=0)[0])
-    fig, axes = plt.subplots(2, 2, figsize=(11, 7))
+    fig, axes = subplots(2, 2, figsize=(11, 7))
     ax = axes[0, 0]
     for i, name in enumerate("xyz"):
         ax.plot(t, y[:, i], lw=0.8, label=f"raw {name}")
@@ -69,12 +92,12 @@ def plot_spatial_sampling(t, y, samples, path, filename, coarse=None) -> str:
     ax.plot(s[1:], chords * 1e3, ".", ms=3)
     ax.set_ylim(0.0, 1.2e3 * float(np.max(chords)))
     ax.set(xlabel="s [m]", ylabel="chord [mm]", title="chord length ||y_k - y_(k-1)|| = delta (eq. 19)")
-    return _save(fig, filename)
+    return save_figure(fig, filename)
 
 
 def plot_spatial_adaptation(adaptation, filename) -> str:
     """Fig. 3: (a) a new goal, (b) a new start, (c) an obstacle, in 3-D."""
-    fig = plt.figure(figsize=(15, 5))
+    fig = Figure(figsize=(15, 5))
     orig = np.asarray(adaptation.original.y)
     panels = [
         ("(a) new goal", adaptation.new_goal, adaptation.goal, "goal"),
@@ -95,8 +118,9 @@ def plot_spatial_adaptation(adaptation, filename) -> str:
                 c[0] + r * np.cos(u) * np.sin(v), c[1] + r * np.sin(u) * np.sin(v), c[2] + r * np.cos(v), color="r", lw=0.5
             )
         ax.set(title=title, xlabel="x [m]", ylabel="y [m]", zlabel="z [m]")
+        equal_axes_3d(ax, np.concatenate([orig, np.asarray(traj.y)]))
         ax.legend(fontsize=7)
-    return _save(fig, filename)
+    return save_figure(fig, filename)
 
 
 def plot_maps(result: dict, metric: str, filename, overlay: dict | None = None, title: str | None = None, cmap="viridis") -> str:
@@ -119,7 +143,7 @@ def plot_maps(result: dict, metric: str, filename, overlay: dict | None = None, 
     combos = list(itertools.product(*(range(len(axes[k])) for k in rest)))
     cols = min(len(combos), 4)
     rows = -(-len(combos) // cols)
-    fig, panels = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.6 * rows), squeeze=False)
+    fig, panels = subplots(rows, cols, figsize=(4.2 * cols, 3.6 * rows), squeeze=False)
     values = np.asarray(result[metric], dtype=float)
     finite = values[np.isfinite(values)]
     vmin, vmax = (np.percentile(finite, 1), np.percentile(finite, 99)) if finite.size else (0, 1)
@@ -136,24 +160,24 @@ def plot_maps(result: dict, metric: str, filename, overlay: dict | None = None, 
     for ax in panels.ravel()[len(combos):]:
         ax.axis("off")
     fig.suptitle(title or metric + ("" if overlay is None else f" (white: {overlay['label']})"))
-    return _save(fig, filename, dpi=100)
+    return save_figure(fig, filename, dpi=100)
 
 
 def plot_loop_traces(traces: dict, filename) -> str:
     """Fig. 13: ``s(t)`` and ``P_r(t)`` for a few recorded loops ``{label: LoopRecord}``."""
-    fig, (ax_s, ax_p) = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    fig, (ax_s, ax_p) = subplots(2, 1, figsize=(9, 6), sharex=True)
     for label, tr in traces.items():
         ax_s.plot(np.asarray(tr.t), np.asarray(tr.s), label=label)
         ax_p.plot(np.asarray(tr.t), np.asarray(tr.power), lw=0.8, label=label)
     ax_s.set(ylabel="s [m]", title="stop at a point")
     ax_p.set(xlabel="t [s]", ylabel="P_r = F_r sdot [W]")
     ax_s.legend()
-    return _save(fig, filename)
+    return save_figure(fig, filename)
 
 
 def plot_nyquist(curves: dict, filename) -> str:
     """Fig. 15: Nyquist curves ``{label: L(j omega)}`` with the unit circle and -1."""
-    fig, ax = plt.subplots(figsize=(6, 6))
+    fig, ax = subplots(figsize=(6, 6))
     for label, values in curves.items():
         values = np.asarray(values)
         ax.plot(values.real, values.imag, label=label)
@@ -162,17 +186,17 @@ def plot_nyquist(curves: dict, filename) -> str:
     ax.plot([-1], [0], "r+", ms=12)
     ax.set(xlim=(-3, 1), ylim=(-3, 1), xlabel="Re L", ylabel="Im L", title="Nyquist of eq. (41)", aspect="equal")
     ax.legend(fontsize=8)
-    return _save(fig, filename)
+    return save_figure(fig, filename)
 
 
 def plot_phase_profiles(phases: dict, filename) -> str:
     """Fig. 7: phase profiles ``{label: (t, s)}`` (the original timing law and min-time ones)."""
-    fig, ax = plt.subplots(figsize=(8, 4.5))
+    fig, ax = subplots(figsize=(8, 4.5))
     for label, (t, s) in phases.items():
         ax.plot(np.asarray(t), np.asarray(s), label=label)
     ax.set(xlabel="t [s]", ylabel="s [m]", title="phase profiles")
     ax.legend()
-    return _save(fig, filename)
+    return save_figure(fig, filename)
 
 
 def plot_constraint_ratios(result, filename, title: str = "normalised profiles") -> str:
@@ -184,11 +208,11 @@ def plot_constraint_ratios(result, filename, title: str = "normalised profiles")
     from gdmp_jax.min_time import CONSTRAINTS
 
     t, ratios = np.asarray(result.t), np.asarray(result.ratios)
-    fig, ax = plt.subplots(figsize=(8, 4.5))
+    fig, ax = subplots(figsize=(8, 4.5))
     for k, name in enumerate(CONSTRAINTS):
         if ratios[:, k].max() > 1e-6:
             ax.plot(t, ratios[:, k], lw=1.2, label=name)
     ax.plot(t, ratios.max(axis=1), "k:", lw=1.0, label="max")
     ax.set(xlabel="t [s]", ylabel="|quantity| / limit", ylim=(0, 1.08), title=title)
     ax.legend(fontsize=8, ncol=4, loc="lower center")
-    return _save(fig, filename)
+    return save_figure(fig, filename)

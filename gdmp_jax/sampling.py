@@ -62,6 +62,10 @@ def valid_mask(samples: SpatialSamples) -> jax.Array:
     return idx < samples.count[..., None]
 
 
+#: The most spatial samples one demonstration may give (checked before anything is allocated).
+MAX_SAMPLES = 10_000_000
+
+
 def default_capacity(y, delta, position_columns: int | None = None, append_last: bool = False) -> int:
     """Capacity that always suffices: ``max floor(L / delta) + 2`` over the batch (+1 if appending).
 
@@ -223,9 +227,18 @@ def _validate(t, y, delta, position_columns, quaternion):
         norms = np.linalg.norm(y[..., position_columns : position_columns + 4], axis=-1)
         if np.any(np.abs(norms - 1.0) > 1e-3):
             raise ValueError(f"y quaternion columns must be unit quaternions, found norm {norms.ravel()[np.argmax(np.abs(norms - 1).ravel())]:g}")
-    length = np.sum(np.linalg.norm(np.diff(y[..., :position_columns], axis=-2), axis=-1), axis=-1)
+    with np.errstate(over="ignore", invalid="ignore"):
+        chords = np.sum(np.diff(y[..., :position_columns], axis=-2) ** 2, axis=-1)
+    if not np.all(np.isfinite(chords)):
+        raise ValueError(f"y holds coordinates so large that the squared distances overflow (max |y| = "
+                         f"{np.max(np.abs(y[..., :position_columns])):g}): give positions in metres")
+    length = np.sum(np.sqrt(chords), axis=-1)
     if np.any(length == 0):
         raise ValueError("y has no motion: every position sample is identical")
+    count = float(np.max(np.floor(length / delta)))
+    if count > MAX_SAMPLES:
+        raise ValueError(f"delta={float(np.min(delta)):g} gives {count:.3g} spatial samples over a path of "
+                         f"{float(np.max(length)):g} m, more than {MAX_SAMPLES:,}: choose a larger delta")
     return delta
 
 
@@ -266,7 +279,8 @@ def spatial_sampling(
     ------
     ValueError
         Non-finite values, fewer than 2 samples, non-increasing ``t``, shape mismatch,
-        ``delta <= 0``, no motion, ``delta`` too large for 2 spatial samples, or a given
+        ``delta <= 0``, no motion, coordinates whose squares overflow, more than
+        :data:`MAX_SAMPLES` samples, ``delta`` too large for 2 spatial samples, or a given
         ``capacity`` that is too small (checked only for concrete inputs).
     """
     y_shape = jnp.shape(y)

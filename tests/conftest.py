@@ -1,9 +1,11 @@
-"""Shared fixtures. Importing gdmp_jax first sets the XLA flags and enables float64."""
+"""Shared fixtures. Importing gdmp_jax first sets the XLA flags; the tests compute in float64."""
 
+import gdmp_jax  # noqa: F401  (the XLA flags, before jax)
+import jax
 import numpy as np
 import pytest
 
-import gdmp_jax  # noqa: F401
+jax.config.update("jax_enable_x64", True)
 
 
 @pytest.fixture(scope="session")

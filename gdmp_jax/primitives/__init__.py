@@ -24,10 +24,16 @@ See :mod:`gdmp_jax.primitives._base` for the contracts and the transformation sy
 
 from __future__ import annotations
 
+import warnings
+
 import jax
 import jax.numpy as jnp
+import numpy as np
+
+from gdmp_jax import _validation
 
 from gdmp_jax.primitives._base import (
+    MAX_STEPS,
     LawInputs,
     PhaseState,
     Primitive,
@@ -36,8 +42,10 @@ from gdmp_jax.primitives._base import (
     TimingLaw,
     Trajectory,
     acceleration,
+    check_resolved,
     phase_state,
     rollout,
+    step_count,
 )
 from gdmp_jax.primitives.aldmp import aldmp_primitive
 from gdmp_jax.primitives.classical import classical_primitives
@@ -55,7 +63,10 @@ __all__ = [
     "TimingLaw",
     "Trajectory",
     "acceleration",
+    "check_resolved",
+    "MAX_STEPS",
     "phase_state",
+    "step_count",
     "rollout",
     "REGISTRY",
     "NAMES",
@@ -83,6 +94,21 @@ def _backwards(law: TimingLaw, n_points: int) -> TimingLaw:
     return tabulated(table.x, -table.xdot, table.xddot)
 
 
+#: A new start and goal further apart than this many times the demonstrated ones get a warning.
+SCALING_WARNING = 10.0
+
+
+def _warn_far_task(demo: Task, task: Task) -> None:
+    """Warn when the goal scaling ``|eta| = ||g - y0|| / ||g_d - y0_d||`` leaves the demonstration far behind."""
+    if not _validation.is_concrete(task):
+        return
+    spans = [float(np.linalg.norm(np.asarray(t.goal) - np.asarray(t.start))) for t in (demo, task)]
+    if spans[0] > 0 and not 1 / SCALING_WARNING <= spans[1] / spans[0] <= SCALING_WARNING:
+        warnings.warn(f"the new start and goal scale the demonstration by |eta| = {spans[1] / spans[0]:.3g} "
+                      f"(beyond 1/{SCALING_WARNING:g}..{SCALING_WARNING:g}): the motion is the demonstrated "
+                      f"one stretched as much", stacklevel=3)
+
+
 def reproduce(primitive: Primitive, params, start=None, goal=None, *, dt: float = 1e-3, duration=None,
               settle: float = 0.0, backwards: bool = False, method: str = "rk4") -> Trajectory:
     """Roll ``primitive`` out under its own clock (see the registry table), time-scaled to ``duration``.
@@ -98,14 +124,18 @@ def reproduce(primitive: Primitive, params, start=None, goal=None, *, dt: float 
     Raises
     ------
     ValueError
-        ``backwards`` for a primitive that cannot be reversed (its phase is a canonical system).
+        ``backwards`` for a primitive that cannot be reversed (its phase is a canonical system);
+        ``dt`` longer than the motion, giving more than :data:`MAX_STEPS` points, or too long
+        for the transformation system's fastest mode (:func:`check_resolved`).
     """
     if backwards and not primitive.reversible:
         raise ValueError(f"{primitive.name} cannot be reversed: its phase is a canonical system that only decays")
     demo = primitive.demonstrated(params)
     task = Task(start=demo.start if start is None else jnp.asarray(start, demo.start.dtype),
                 goal=demo.goal if goal is None else jnp.asarray(goal, demo.goal.dtype))
+    _warn_far_task(demo, task)
     law, n_points = primitive.clock(params, task, dt, duration, settle)
+    check_resolved(primitive.reference(params, law.phase(law.init()), task), dt)
     if backwards:
         law = _backwards(law, n_points)
         return rollout(primitive, params, law, n_points, dt, task, method=method,

@@ -23,10 +23,14 @@ The transformation system is written once, in the error form of eq. (31)::
 
 from __future__ import annotations
 
+import math
 from typing import Any, Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
+
+from gdmp_jax import _validation
 
 __all__ = [
     "PhaseState",
@@ -151,6 +155,44 @@ class Primitive(NamedTuple):
     check_task: Callable
     reversible: bool
     params_type: type
+
+
+#: The most points a rollout may have (checked before its tables are allocated).
+MAX_STEPS = 10_000_000
+
+
+def step_count(length: float, dt: float) -> int:
+    """``ceil(length / dt) + 1``, the points of a rollout over ``length`` seconds at step ``dt``.
+
+    Raises
+    ------
+    ValueError
+        ``dt <= 0``, ``dt`` longer than ``length``, or more than :data:`MAX_STEPS` points.
+    """
+    dt = float(_validation.positive("dt", dt))
+    if dt > length:
+        raise ValueError(f"dt={dt:g} s exceeds the duration of the motion ({length:g} s)")
+    count = math.ceil(length / dt - 1e-9) + 1
+    if count > MAX_STEPS:
+        raise ValueError(f"dt={dt:g} s over {length:g} s gives {count:,} steps, more than {MAX_STEPS:,}: "
+                         f"choose a larger dt")
+    return count
+
+
+def check_resolved(ref: Reference, dt: float) -> None:
+    """``dt`` must resolve the fastest mode of the transformation system (31) at ``ref``.
+
+    The modes of ``y'' = -D y' - K y`` have ``|lambda| <= D / 2 + sqrt(|D^2 / 4 - K|)``; a step
+    with ``dt |lambda| > 1`` no longer follows them (explicit RK4 is unstable past 2.79), so it is
+    a ``ValueError`` that gives the bound.
+    """
+    if not _validation.is_concrete(ref.damping, ref.stiffness):
+        return
+    damping, stiffness = np.asarray(ref.damping, dtype=float), np.asarray(ref.stiffness, dtype=float)
+    rate = float(np.max(damping / 2 + np.sqrt(np.abs(damping**2 / 4 - stiffness))))
+    if dt * rate > 1:
+        raise ValueError(f"dt={dt:g} s is too long for the transformation system's fastest mode "
+                         f"({rate:.3g} rad/s): use dt <= {1 / rate:.3g} s")
 
 
 class Trajectory(NamedTuple):

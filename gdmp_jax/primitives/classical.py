@@ -32,7 +32,7 @@ import numpy as np
 
 from gdmp_jax import _validation
 from gdmp_jax.phase import _gaussian_kernels
-from gdmp_jax.primitives._base import PhaseState, Primitive, Reference, Task
+from gdmp_jax.primitives._base import PhaseState, Primitive, Reference, Task, step_count
 from gdmp_jax.primitives.timing import canonical, speed_scaled, temporal_coupling
 
 __all__ = ["DMPParams", "fit_dmp", "forcing", "dmp_reference", "smoothed_demo", "classical_primitives"]
@@ -164,13 +164,10 @@ def classical_primitives() -> tuple[Primitive, ...]:
     ``nu = 1``.
     """
 
-    def n_points(duration, settle, dt):
-        return int(math.ceil((duration + settle) / dt - 1e-9)) + 1
-
     def make(name, law):
         def clock(params, task, dt, duration=None, settle: float = 0.0):
             duration = float(params.tau) if duration is None else float(_validation.positive("duration", duration))
-            return law(params, task, duration), n_points(duration, settle, dt)
+            return law(params, task, duration), step_count(duration + settle, dt)
 
         return Primitive(
             name=name,

@@ -8,14 +8,12 @@ and ``y_ref'' = E (y*'' s'^2 + y*' s'')`` (eq. 12, 14); the transformation syste
 
 from __future__ import annotations
 
-import math
-
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from gdmp_jax.path import GeometricPath, evaluate
-from gdmp_jax.primitives._base import PhaseState, Primitive, Reference, Task
+from gdmp_jax.primitives._base import PhaseState, Primitive, Reference, Task, step_count
 from gdmp_jax.primitives.timing import tabulated
 from gdmp_jax.scaling import Gains, default_gains, scaling
 
@@ -66,7 +64,7 @@ def stretched_law(t_demo, x_demo, duration_demo, dt, duration=None, settle: floa
     """
     factor = 1.0 if duration is None else float(duration) / float(duration_demo)
     length = float(t_demo[-1] - t_demo[0]) * factor + settle
-    n_points = int(math.ceil(length / dt - 1e-9)) + 1
+    n_points = step_count(length, dt)
     t = jnp.arange(n_points, dtype=dtype) * dt
     source = (jnp.asarray(t_demo) - t_demo[0]) * factor
     x = jnp.interp(t, source, jnp.asarray(x_demo, dtype))
