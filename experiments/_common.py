@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
-import json
 import os
 import platform
+import subprocess
+import sys
 import time
 
 import gdmp_jax  # noqa: F401  (the XLA flags, before jax is used)
@@ -37,13 +38,31 @@ def machine() -> dict:
     }
 
 
-def write_json(name: str, data: dict) -> str:
-    """``data`` with the machine, as ``RESULTS/name`` (or at ``name`` when it is a path), whole or not at all."""
-    from gdmp_jax._files import atomic_write
+def provenance() -> dict:
+    """The git commit of the code (``-dirty`` with uncommitted changes) and the command that ran.
 
-    path = name if os.path.isabs(name) else out_path(name)
-    with atomic_write(path, "w", encoding="utf-8") as fh:
-        json.dump({"machine": machine(), **data}, fh, indent=2)
+    Where no git checkout is at hand (a copy of the tree on another machine) the commit is read
+    from ``GDMP_GIT_COMMIT``, else it is ``null``.
+    """
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+    def git(*args):
+        return subprocess.run(["git", "-C", root, *args], capture_output=True, text=True, timeout=10, check=True).stdout
+
+    try:
+        commit = git("rev-parse", "HEAD").strip() + ("-dirty" if git("status", "--porcelain", "--untracked-files=no").strip() else "")
+    except (OSError, subprocess.SubprocessError):
+        commit = os.environ.get("GDMP_GIT_COMMIT")
+    return {"git_commit": commit, "command": " ".join(["python", *sys.argv])}
+
+
+def write_json(name: str, data: dict) -> str:
+    """``data`` with the machine, the commit and the command, as ``RESULTS/name`` (or at ``name``
+    when it is a path), whole or not at all, with non-finite numbers as ``null`` (see
+    :func:`gdmp_jax._files.write_json`)."""
+    from gdmp_jax._files import write_json as write
+
+    path = write(name if os.path.isabs(name) else out_path(name), {"machine": machine(), **provenance(), **data})
     print(f"wrote {path}")
     return path
 

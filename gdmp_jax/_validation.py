@@ -7,8 +7,10 @@ numerical core guards its own divisions instead).
 
 from __future__ import annotations
 
-import numpy as np
+import math
+
 import jax
+import numpy as np
 
 
 def is_concrete(*arrays) -> bool:
@@ -50,9 +52,41 @@ def positive(name: str, value, allow_zero: bool = False) -> np.ndarray:
     return arr
 
 
+#: The largest admittance or human parameter accepted (SI units): no arm is that stiff, and the
+#: squares that the margins of eq. (41) take would overflow float32 past about 1e19.
+LOOP_PARAMETER_MAX = 1e9
+
+
 def loop_parameters(m, b, t0, k_h, b_h) -> None:
-    """The HIL loop's parameters (eq. 27, 41): ``m, b > 0`` and ``t0, K_h, B_h >= 0``."""
+    """The HIL loop's parameters (eq. 27, 41): ``m, b > 0`` and ``t0, K_h, B_h >= 0``, each at
+    most :data:`LOOP_PARAMETER_MAX` (``t0`` at most 1 s)."""
     positive("m", m)
     positive("b", b)
     for name, value in (("t0", t0), ("k_h", k_h), ("b_h", b_h)):
         positive(name, value, allow_zero=True)
+    for name, value, bound in (("m", m, LOOP_PARAMETER_MAX), ("b", b, LOOP_PARAMETER_MAX), ("k_h", k_h, LOOP_PARAMETER_MAX),
+                               ("b_h", b_h, LOOP_PARAMETER_MAX), ("t0", t0, 1.0)):
+        if np.any(np.asarray(value, dtype=float) > bound):
+            raise ValueError(f"{name} must be <= {bound:g}, got {float(np.max(value)):g}")
+
+
+#: The most points a rollout may have (checked before its tables are allocated).
+MAX_STEPS = 10_000_000
+
+
+def step_count(length: float, dt: float) -> int:
+    """``ceil(length / dt) + 1``, the points of a rollout over ``length`` seconds at step ``dt``.
+
+    Raises
+    ------
+    ValueError
+        ``dt <= 0``, ``dt`` longer than ``length``, or more than :data:`MAX_STEPS` points.
+    """
+    dt = float(positive("dt", dt))
+    if dt > length:
+        raise ValueError(f"dt={dt:g} s exceeds the duration of the motion ({length:g} s)")
+    count = math.ceil(length / dt - 1e-9) + 1
+    if count > MAX_STEPS:
+        raise ValueError(f"dt={dt:g} s over {length:g} s gives {count:,} steps, more than {MAX_STEPS:,}: "
+                         f"choose a larger dt")
+    return count

@@ -282,10 +282,6 @@ def loop_params(
     )
 
 
-#: The most time steps one closed loop may take (checked before the scan is built).
-MAX_LOOP_STEPS = 10_000_000
-
-
 def validate_params(params: LoopParams, config: LoopConfig) -> None:
     """Host-side checks of a (batch of) loop parameters; ``ValueError`` naming the argument."""
     adm, rob, hum, task = params
@@ -298,9 +294,9 @@ def validate_params(params: LoopParams, config: LoopConfig) -> None:
     if config.dt > config.duration:
         raise ValueError(f"dt={config.dt:g} s exceeds the duration ({config.duration:g} s)")
     steps = config.duration / config.dt
-    if steps > MAX_LOOP_STEPS:
+    if steps > _validation.MAX_STEPS:
         raise ValueError(f"duration={config.duration:g} s at dt={config.dt:g} s is {steps:,.0f} steps per loop, "
-                         f"more than {MAX_LOOP_STEPS:,}: choose a larger dt")
+                         f"more than {_validation.MAX_STEPS:,}: choose a larger dt")
     m = np.asarray(adm.m, dtype=float)
     rate = float(np.max(np.maximum(np.sqrt(np.asarray(hum.k_h) / m), (np.asarray(adm.b) + np.asarray(hum.b_h)) / m)))
     if config.dt * rate > 1:

@@ -79,7 +79,7 @@ def original_phase(samples: SpatialSamples, dt: float = 1e-3, smoothing: float =
     if n_steps is None:
         if not _validation.is_concrete(samples):
             raise ValueError("n_steps must be given when original_phase is traced (jit/vmap/grad)")
-        n_steps = int(math.ceil((float(t_last) - float(t0) + 4.0 * smoothing) / dt)) + 1
+        n_steps = _validation.step_count(float(t_last) - float(t0) + 4.0 * smoothing, dt)
     radius, g, d1, d2 = _gaussian_kernels(smoothing, dt)
     t = t0 + dt * jnp.arange(n_steps, dtype=samples.s.dtype)
     s_f = samples.s[last]

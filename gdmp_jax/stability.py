@@ -31,7 +31,9 @@ __all__ = ["Margins", "loop_gain", "crossover_frequency", "margins", "nyquist"]
 class Margins(NamedTuple):
     """Stability margins of eq. (41), each broadcast to the parameters' shape.
 
-    phase_margin : PM with the delay [deg] (inf without crossing).
+    phase_margin : PM with the delay [deg] (inf without crossing). Not wrapped: it is
+        ``PM0 - w_c t0``, which falls below -180 deg once the delay lags more than a half turn
+        (the sign alone says stable or not; ``t0 <= 1 s`` and parameters <= 1e9 keep it finite).
     phase_margin_no_delay : PM0 [deg]. crossover : w_c [rad/s] (nan without crossing).
     delay_margin : largest tolerable delay [s] (inf without crossing).
     """

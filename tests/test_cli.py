@@ -34,7 +34,7 @@ def test_sample_fit_reproduce(tmp_path, insertion_demo, capsys):
     table = np.loadtxt(tmp_path / "s.csv", delimiter=",", skiprows=1)
     np.testing.assert_allclose(np.linalg.norm(np.diff(table[:, 2:], axis=0), axis=1), 0.006, atol=1e-8)
     capsys.readouterr()
-    assert main(["fit", str(demo), "--delta", "0.006", "-o", str(tmp_path / "m.npz")]) == 0
+    assert main(["fit", str(demo), "--delta", "0.006", "-o", str(tmp_path / "m.npz"), "--json"]) == 0
     quality = json.loads(capsys.readouterr().out)
     assert quality["max_m"] < 5e-3 and len(quality["rms_m"]) == 3
     goal = ["0.6", "0.2", "0.1"]
@@ -47,10 +47,10 @@ def test_sample_fit_reproduce(tmp_path, insertion_demo, capsys):
 @pytest.mark.parametrize(
     "args, match",
     [
-        (["sample", "missing.csv", "--delta", "0.006", "-o", "x.csv"], "does not exist"),
+        (["sample", "missing.csv", "--delta", "0.006", "-o", "x.csv"], "no such file"),
         (["fit", "DEMO", "--delta", "-1", "-o", "m.npz"], "delta must be > 0"),
         (["fit", "DEMO", "--delta", "0.006", "--n-basis", "1", "-o", "m.npz"], "n-basis"),
-        (["reproduce", "missing.npz", "-o", "t.csv"], "cannot be read"),
+        (["reproduce", "missing.npz", "-o", "t.csv"], "cannot read"),
     ],
 )
 def test_errors_are_one_line_with_exit_code_2(tmp_path, insertion_demo, capsys, args, match):
@@ -63,10 +63,10 @@ def test_errors_are_one_line_with_exit_code_2(tmp_path, insertion_demo, capsys, 
 
 
 def test_margin_and_sweep(tmp_path, capsys):
-    assert main(["margin", "--m", "2", "--b", "17", "--t0", "0.02", "--kh", "500", "--bh", "10"]) == 0
+    assert main(["margin", "--m", "2", "--b", "17", "--t0", "0.02", "--kh", "500", "--bh", "10", "--json"]) == 0
     margin = json.loads(capsys.readouterr().out)
     assert abs(margin["phase_margin_deg"] - 28.906) < 0.01
-    args = ["sweep", "--m", "0.2", "4", "3", "--b", "1.7", "34", "3", "--t0", "0", "0.02", "2", "--duration", "2", "--out", str(tmp_path)]
+    args = ["sweep", "--m", "0.2", "4", "3", "--b", "1.7", "34", "3", "--t0", "0", "0.02", "2", "--duration", "2", "--out", str(tmp_path), "--json"]
     assert main(args) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["loops"] == 18 and out["all_finite"]
@@ -99,7 +99,7 @@ def test_plan_writes_phase_and_summary(tmp_path, insertion_model, insertion_join
     save_model(model_file, insertion_model._replace(joints=insertion_joint_path))
     out = tmp_path / "phase.csv"
     args = ["plan", str(model_file), "--sdot-max", "0.5", "--sddot-max", "4", "--panda-joint-limits", "--n-cells", "128",
-            "--figures", str(tmp_path), "-o", str(out)]
+            "--figures", str(tmp_path), "-o", str(out), "--json"]
     assert main(args) == 0
     summary = json.loads(capsys.readouterr().out)
     with open(out) as fh:

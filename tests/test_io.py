@@ -29,7 +29,7 @@ def test_quaternion_columns(tmp_path):
 
 @pytest.mark.parametrize(
     "content, match",
-    [("t,x,y,z\n0,1,2\n", "malformed"), ("0,1,2,3,4\n1,2,3,4,5\n", "4 or 8 columns"), ("a,b\nc,d\n", "malformed")],
+    [("t,x,y,z\n0,1,2\n", "4 or 8 columns"), ("0,1,2,3,4\n1,2,3,4,5\n", "4 or 8 columns"), ("a,b\nc,d\n", "line 2, column 1")],
 )
 def test_malformed_files(tmp_path, content, match):
     f = tmp_path / "bad.csv"
@@ -39,13 +39,13 @@ def test_malformed_files(tmp_path, content, match):
 
 
 def test_missing_and_unknown_files(tmp_path):
-    with pytest.raises(ValueError, match="does not exist"):
+    with pytest.raises(ValueError, match="no such file"):
         load_demo(tmp_path / "none.csv")
     (tmp_path / "x.txt").write_text("1")
     with pytest.raises(ValueError, match="unknown extension"):
         load_demo(tmp_path / "x.txt")
     (tmp_path / "m.npz").write_text("not a zip")
-    with pytest.raises(ValueError, match="cannot be read"):
+    with pytest.raises(ValueError, match="cannot read"):
         load_model(tmp_path / "m.npz")
 
 

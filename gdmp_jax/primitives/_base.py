@@ -23,7 +23,6 @@ The transformation system is written once, in the error form of eq. (31)::
 
 from __future__ import annotations
 
-import math
 from typing import Any, Callable, NamedTuple
 
 import jax
@@ -31,6 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from gdmp_jax import _validation
+from gdmp_jax._validation import MAX_STEPS, step_count  # noqa: F401  (re-exported)
 
 __all__ = [
     "PhaseState",
@@ -155,28 +155,6 @@ class Primitive(NamedTuple):
     check_task: Callable
     reversible: bool
     params_type: type
-
-
-#: The most points a rollout may have (checked before its tables are allocated).
-MAX_STEPS = 10_000_000
-
-
-def step_count(length: float, dt: float) -> int:
-    """``ceil(length / dt) + 1``, the points of a rollout over ``length`` seconds at step ``dt``.
-
-    Raises
-    ------
-    ValueError
-        ``dt <= 0``, ``dt`` longer than ``length``, or more than :data:`MAX_STEPS` points.
-    """
-    dt = float(_validation.positive("dt", dt))
-    if dt > length:
-        raise ValueError(f"dt={dt:g} s exceeds the duration of the motion ({length:g} s)")
-    count = math.ceil(length / dt - 1e-9) + 1
-    if count > MAX_STEPS:
-        raise ValueError(f"dt={dt:g} s over {length:g} s gives {count:,} steps, more than {MAX_STEPS:,}: "
-                         f"choose a larger dt")
-    return count
 
 
 def check_resolved(ref: Reference, dt: float) -> None:
