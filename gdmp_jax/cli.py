@@ -62,6 +62,16 @@ def _quality_json(path, samples) -> dict:
     }
 
 
+def _orientation_error_deg(model) -> float:
+    """The largest angle [deg] between ``R*(s_k)`` and the demonstrated orientation at the samples."""
+    from gdmp_jax.orientation import evaluate_orientation
+    from gdmp_jax.quaternion import angle_between
+
+    count = int(model.samples.count)
+    fitted = evaluate_orientation(model.orientation, model.samples.s[:count])[0]
+    return float(np.degrees(np.max(angle_between(fitted, model.samples.y[:count, 3:7]))))
+
+
 def _fit_options(args) -> dict:
     """The options of ``gdmp fit`` that the chosen method takes (others must not be given)."""
     method = args.method
@@ -101,7 +111,25 @@ def _cmd_fit(args) -> dict:
     summary = {"model": args.output, "method": args.method, **{k: v for k, v in options.items() if np.isscalar(v)}}
     if args.method == "gdmp":
         summary.update(joint_data=params.joints is not None, **_quality_json(params.path, params.samples))
+        if params.orientation is not None:
+            summary["orientation_max_deg"] = _orientation_error_deg(params)
     return summary
+
+
+def _orientation_columns(params, args) -> tuple[list, list]:
+    """``qw, qx, qy, qz, wx, wy, wz`` of the orientation rollout under the reproduced phase."""
+    import jax
+    import jax.numpy as jnp
+
+    from gdmp_jax.orientation import check_quaternion, orientation_rollout
+    from gdmp_jax.primitives import get, own_clock
+
+    start, goal = (None if value is None else check_quaternion(flag, value)
+                   for flag, value in (("--start-quat", args.start_quat), ("--goal-quat", args.goal_quat)))
+    law, n_points = own_clock(get("gdmp"), params, dt=args.dt, duration=args.duration, settle=args.settle,
+                              backwards=args.backwards)
+    rollout = orientation_rollout(params.orientation, jax.vmap(law.phase)(jnp.arange(n_points)), args.dt, start, goal)
+    return ["qw", "qx", "qy", "qz", "wx", "wy", "wz"], [*np.asarray(rollout.q).T, *np.asarray(rollout.omega).T]
 
 
 def _cmd_reproduce(args) -> dict:
@@ -109,14 +137,20 @@ def _cmd_reproduce(args) -> dict:
     from gdmp_jax.primitives import get, reproduce
 
     method, params = load_primitive(args.model)
-    primitive = get(method)
-    traj = reproduce(primitive, params, args.start, args.goal, dt=args.dt, duration=args.duration,
+    oriented = getattr(params, "orientation", None) is not None
+    if not oriented and (args.start_quat is not None or args.goal_quat is not None):
+        raise ValueError("--start-quat and --goal-quat need a model with an orientation: fit a demonstration "
+                         "with the columns qw, qx, qy, qz")
+    traj = reproduce(get(method), params, args.start, args.goal, dt=args.dt, duration=args.duration,
                      settle=args.settle, backwards=args.backwards)
-    cols = [traj.t, *np.asarray(traj.y).T, *np.asarray(traj.ydot).T, *np.asarray(traj.yddot).T]
     header = ["t", "x", "y", "z", "vx", "vy", "vz", "ax", "ay", "az"]
+    cols = [traj.t, *np.asarray(traj.y).T, *np.asarray(traj.ydot).T, *np.asarray(traj.yddot).T]
+    if oriented:
+        names, values = _orientation_columns(params, args)
+        header, cols = header[:4] + names + header[4:], cols[:4] + values + cols[4:]
     _write_csv(args.output, header, cols)
     return {"output": args.output, "method": method, "steps": int(traj.t.shape[0]),
-            "duration_s": float(traj.t[-1] - traj.t[0])}
+            "duration_s": float(traj.t[-1] - traj.t[0]), "orientation": oriented}
 
 
 def _plan(model, args):
@@ -396,8 +430,12 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--backwards", action="store_true", help="play the motion from the goal back to the start")
     p.add_argument("--start", type=float, nargs=3, metavar=("X", "Y", "Z"), help="new start")
     p.add_argument("--goal", type=float, nargs=3, metavar=("X", "Y", "Z"), help="new goal")
+    p.add_argument("--start-quat", type=float, nargs=4, metavar=("W", "X", "Y", "Z"),
+                   help="new start orientation (a model fitted with quaternion columns)")
+    p.add_argument("--goal-quat", type=float, nargs=4, metavar=("W", "X", "Y", "Z"), help="new goal orientation")
     p.add_argument("--dt", type=float, default=1e-3, help="time step [s] (default 0.001)")
-    p.add_argument("-o", "--output", required=True, help="output CSV: t,x,y,z, velocities, accelerations")
+    p.add_argument("-o", "--output", required=True,
+                   help="output CSV: t,x,y,z[,qw,qx,qy,qz,wx,wy,wz], velocities, accelerations")
     p.set_defaults(run=_cmd_reproduce, outputs=("output",), inputs=("model",))
 
     p = sub.add_parser("margin", parents=[common], help="phase margin, delay margin and crossover of the HIL loop (eq. 41)")

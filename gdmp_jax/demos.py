@@ -20,7 +20,10 @@ from typing import NamedTuple
 
 import numpy as np
 
-__all__ = ["Demonstration", "make_demo", "DEMO_KINDS"]
+__all__ = ["Demonstration", "make_demo", "with_orientation", "DEMO_KINDS", "HAND_DOWN"]
+
+#: The quaternion (w, x, y, z) of the Panda hand pointing down, ``diag(1, -1, -1)``.
+HAND_DOWN = (0.0, 1.0, 0.0, 0.0)
 
 DEMO_KINDS = ("insertion", "curve")
 
@@ -108,3 +111,28 @@ def make_demo(kind: str = "insertion", seed: int = 0, tremor: float = 0.0005, ra
     t = np.arange(len(y)) / rate
     rng = np.random.default_rng(seed)
     return Demonstration(t=t, y=y + _tremor(len(y), rate, tremor, rng))
+
+
+def with_orientation(demo: Demonstration, turn=(0.5, 0.0, 0.8), start=HAND_DOWN) -> Demonstration:
+    """``demo`` with a tool orientation that turns with the progress along its path.
+
+    The orientation is ``exp(u turn) start`` with ``u`` in [0, 1] the fraction of the path
+    length done, so it rests in the pauses and changes smoothly with the motion (and with the
+    tremor, a little): a demonstration for the orientation GDMP (:mod:`gdmp_jax.orientation`).
+
+    Parameters
+    ----------
+    demo : Demonstration with ``y (N, 3)``. turn : rotation vector [rad] of the whole turn,
+        world frame (default 0.5 rad about x and 0.8 rad about z). start : (4,) initial
+        ``(w, x, y, z)`` (default the hand pointing down).
+
+    Returns
+    -------
+    Demonstration with ``y (N, 7)``: positions, then ``qw, qx, qy, qz``.
+    """
+    from gdmp_jax import quaternion as quat
+
+    steps = np.linalg.norm(np.diff(demo.y[:, :3], axis=0), axis=1)
+    u = np.concatenate([[0.0], np.cumsum(steps)]) / np.sum(steps)
+    q = np.asarray(quat.multiply(quat.exp(u[:, None] * np.asarray(turn, dtype=float)), np.asarray(start, dtype=float)))
+    return Demonstration(t=demo.t, y=np.concatenate([demo.y[:, :3], q / np.linalg.norm(q, axis=1, keepdims=True)], axis=1))

@@ -29,6 +29,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from gdmp_jax._files import atomic_write
+from gdmp_jax.orientation import OrientationPath, fit_orientation
 from gdmp_jax.path import GeometricPath, fit_path
 from gdmp_jax.sampling import SpatialSamples, spatial_sampling
 
@@ -43,20 +44,23 @@ SPEED_BAND = (0.5, 2.0)
 
 
 class GDMPModel(NamedTuple):
-    """A fitted GDMP: its path, the spatial samples it was fitted to, ``delta``, and optionally
-    the Panda joint path ``q*(s)`` (:func:`with_joint_path`)."""
+    """A fitted GDMP: its path, the spatial samples it was fitted to, ``delta``, optionally the
+    Panda joint path ``q*(s)`` (:func:`with_joint_path`) and, for a demonstration with
+    quaternion columns, the orientation path ``R*(s)`` (:mod:`gdmp_jax.orientation`)."""
 
     path: GeometricPath
     samples: SpatialSamples
     delta: float
     joints: GeometricPath | None = None
+    orientation: OrientationPath | None = None
 
 
 def with_joint_path(model: GDMPModel) -> GDMPModel:
-    """``model`` with the Panda joint path ``q*(s)`` added (IK at the spatial samples, eq. 26)."""
+    """``model`` with the Panda joint path ``q*(s)`` added (IK at the spatial samples, eq. 26,
+    following ``R*(s)`` when the model has an orientation)."""
     from gdmp_jax.robot.panda import fit_joint_path
 
-    return model._replace(joints=fit_joint_path(model.samples, model.path))
+    return model._replace(joints=fit_joint_path(model.samples, model.path, orientation=model.orientation))
 
 
 def _split_columns(name: str, table: np.ndarray):
@@ -168,7 +172,8 @@ def fit_model(t, y, delta: float, n_basis: int = 22, append_last: bool = False) 
     """Spatial sampling (Alg. 1) of the position columns, then the path fit (eq. 10-11).
 
     A 7-column ``y`` is position plus a quaternion, slerp-interpolated at the sample times;
-    the path is fitted to the positions. A fit whose speed ``||y*'(s)||`` leaves
+    the path is fitted to the positions and ``R*(s)`` to the quaternions
+    (:func:`gdmp_jax.orientation.fit_orientation`, the same ``n_basis``). A fit whose speed ``||y*'(s)||`` leaves
     :data:`SPEED_BAND` gets a ``UserWarning`` with the numbers.
     """
     from gdmp_jax.path import fit_quality
@@ -182,7 +187,8 @@ def fit_model(t, y, delta: float, n_basis: int = 22, append_last: bool = False) 
     if low < SPEED_BAND[0] or high > SPEED_BAND[1]:
         warnings.warn(f"the fitted path's speed ||y*'|| spans [{low:.3g}, {high:.3g}], outside {list(SPEED_BAND)} "
                       f"(1 for an exact arc length): try another n_basis ({n_basis}) or delta ({delta:g})", stacklevel=2)
-    return GDMPModel(path=path, samples=samples, delta=float(delta))
+    orientation = fit_orientation(samples, n_basis) if y.shape[-1] == 7 else None
+    return GDMPModel(path=path, samples=samples, delta=float(delta), orientation=orientation)
 
 
 def _to_arrays(prefix: str, value, out: dict) -> dict:
@@ -228,18 +234,33 @@ def _check_finite(prefix: str, value) -> None:
             raise ValueError(f"the fitted {key} holds non-finite values: the fit failed, nothing was written")
 
 
-def _check_gdmp(model: GDMPModel) -> None:
-    """The structure of a GDMP model: shapes agree, widths > 0, samples increase in ``s`` and ``t``."""
-    path, samples = model.path, model.samples
-    n_basis, d = np.shape(path.weights)[-2:] if np.ndim(path.weights) >= 2 else (0, 0)
-    shapes = {"path/weights": (np.shape(path.weights), (n_basis, d)), "path/basis/centres": (np.shape(path.basis.centres), (n_basis,)),
-              "path/basis/widths": (np.shape(path.basis.widths), (n_basis,)), "path/s_f": (np.shape(path.s_f), ()),
-              "path/start": (np.shape(path.start), (d,)), "path/goal": (np.shape(path.goal), (d,))}
+def _check_path(prefix: str, path: GeometricPath) -> None:
+    """One RBF path: its shapes agree, ``n_basis >= 2``, widths and ``s_f`` > 0."""
+    n_basis, d = np.shape(path.weights)[-2:] if np.ndim(path.weights) == 2 else (0, 0)
+    shapes = {"weights": (np.shape(path.weights), (n_basis, d)), "basis/centres": (np.shape(path.basis.centres), (n_basis,)),
+              "basis/widths": (np.shape(path.basis.widths), (n_basis,)), "s_f": (np.shape(path.s_f), ()),
+              "start": (np.shape(path.start), (d,)), "goal": (np.shape(path.goal), (d,))}
     for key, (got, want) in shapes.items():
         if got != want or n_basis < 2:
-            raise ValueError(f"params/{key} has shape {got}, expected {want} with n_basis >= 2")
-    if np.any(np.asarray(path.basis.widths) <= 0) or float(path.s_f) <= 0 or model.delta <= 0:
-        raise ValueError("the RBF widths, s_f and delta must be > 0")
+            raise ValueError(f"{prefix}/{key} has shape {got}, expected {want} with n_basis >= 2")
+    if np.any(np.asarray(path.basis.widths) <= 0) or float(path.s_f) <= 0:
+        raise ValueError(f"{prefix}: the RBF widths and s_f must be > 0")
+
+
+def _check_gdmp(model: GDMPModel) -> None:
+    """The structure of a GDMP model: shapes agree, widths > 0, samples increase in ``s`` and
+    ``t``, the joint and orientation paths (if any) are sound and ``q0`` is a unit quaternion."""
+    path, samples = model.path, model.samples
+    for prefix, sub in (("params/path", path), ("params/joints", model.joints),
+                        ("params/orientation/rotation", model.orientation and model.orientation.rotation)):
+        if sub is not None:
+            _check_path(prefix, sub)
+    if model.delta <= 0:
+        raise ValueError("params/delta must be > 0")
+    if model.orientation is not None:
+        q0 = np.asarray(model.orientation.q0)
+        if q0.shape != (4,) or abs(np.linalg.norm(q0) - 1) > 1e-9:
+            raise ValueError(f"params/orientation/q0 must be a unit quaternion (4,), got shape {q0.shape}")
     count, capacity = int(samples.count), np.shape(samples.s)[-1]
     if np.shape(samples.t) != (capacity,) or np.shape(samples.y)[:1] != (capacity,) or not 2 <= count <= capacity:
         raise ValueError(f"params/samples: inconsistent shapes s {np.shape(samples.s)}, t {np.shape(samples.t)}, "

@@ -71,6 +71,7 @@ __all__ = [
     "REGISTRY",
     "NAMES",
     "get",
+    "own_clock",
     "reproduce",
 ]
 
@@ -128,16 +129,30 @@ def reproduce(primitive: Primitive, params, start=None, goal=None, *, dt: float 
         ``dt`` longer than the motion, giving more than :data:`MAX_STEPS` points, or too long
         for the transformation system's fastest mode (:func:`check_resolved`).
     """
-    if backwards and not primitive.reversible:
-        raise ValueError(f"{primitive.name} cannot be reversed: its phase is a canonical system that only decays")
+    task = _task(primitive, params, start, goal)
+    law, n_points = own_clock(primitive, params, task, dt=dt, duration=duration, settle=settle, backwards=backwards)
+    initial = primitive.reference(params, law.phase(law.init()), task).y if backwards else None
+    return rollout(primitive, params, law, n_points, dt, task, method=method, initial=initial)
+
+
+def _task(primitive: Primitive, params, start, goal) -> Task:
     demo = primitive.demonstrated(params)
     task = Task(start=demo.start if start is None else jnp.asarray(start, demo.start.dtype),
                 goal=demo.goal if goal is None else jnp.asarray(goal, demo.goal.dtype))
     _warn_far_task(demo, task)
+    return task
+
+
+def own_clock(primitive: Primitive, params, task: Task | None = None, *, dt: float = 1e-3, duration=None,
+              settle: float = 0.0, backwards: bool = False) -> tuple[TimingLaw, int]:
+    """The timing law that :func:`reproduce` plays (arguments as there) and its number of points.
+
+    Its table, ``jax.vmap(law.phase)(jnp.arange(n_points))``, drives anything else that follows
+    the same phase, such as the orientation (:func:`gdmp_jax.orientation.orientation_rollout`).
+    """
+    if backwards and not primitive.reversible:
+        raise ValueError(f"{primitive.name} cannot be reversed: its phase is a canonical system that only decays")
+    task = primitive.demonstrated(params) if task is None else task
     law, n_points = primitive.clock(params, task, dt, duration, settle)
     check_resolved(primitive.reference(params, law.phase(law.init()), task), dt)
-    if backwards:
-        law = _backwards(law, n_points)
-        return rollout(primitive, params, law, n_points, dt, task, method=method,
-                       initial=primitive.reference(params, law.phase(law.init()), task).y)
-    return rollout(primitive, params, law, n_points, dt, task, method=method)
+    return (_backwards(law, n_points) if backwards else law), n_points

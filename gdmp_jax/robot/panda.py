@@ -98,7 +98,8 @@ def inverse_kinematics(positions, q_start=HOME, rotation=DOWN, iterations: int =
     ----------
     positions : (n, 3) TCP targets [m] (e.g. the scaled spatial samples ``eta y_Delta,k``).
     q_start : (7,) initial guess for the first target (default the home pose of facts.md §2).
-    rotation : (3, 3) fixed TCP orientation (default ``diag(1, -1, -1)``, pointing down).
+    rotation : (3, 3) fixed TCP orientation (default ``diag(1, -1, -1)``, pointing down), or
+        (n, 3, 3) one per target (an orientation that varies along the path, ``R*(s)``).
     iterations : Gauss-Newton iterations per target. tol : position/orientation residual [m].
 
     Returns
@@ -111,17 +112,19 @@ def inverse_kinematics(positions, q_start=HOME, rotation=DOWN, iterations: int =
         A target is out of reach: the message gives its index and residual.
     """
     positions = jnp.asarray(positions, dtype=float)
-    rotation = jnp.asarray(rotation, dtype=float)
+    rotation = jnp.broadcast_to(jnp.asarray(rotation, dtype=float), (positions.shape[0], 3, 3))
 
     def solve(q, target):
+        position, orientation = target
+
         def body(_, state):
-            return _ik_step(state[0], target, rotation, 1e-3, 0.3)
+            return _ik_step(state[0], position, orientation, 1e-3, 0.3)
 
         q, _ = jax.lax.fori_loop(0, iterations, body, (q, jnp.asarray(np.inf)))
-        _, res = _ik_step(q, target, rotation, 1e-3, 0.3)
+        _, res = _ik_step(q, position, orientation, 1e-3, 0.3)
         return q, (q, res)
 
-    _, (q, residual) = jax.lax.scan(solve, jnp.asarray(q_start, dtype=float), positions)
+    _, (q, residual) = jax.lax.scan(solve, jnp.asarray(q_start, dtype=float), (positions, rotation))
     if is_concrete(positions):
         bad = np.flatnonzero(np.asarray(residual) > tol)
         if bad.size:
@@ -182,11 +185,12 @@ class PandaRobot:
         return self._mjx.step(self.model, data)
 
 
-def fit_joint_path(samples, path, start=None, goal=None, n_basis: int = 22, rotation=DOWN):
+def fit_joint_path(samples, path, start=None, goal=None, n_basis: int = 22, rotation=DOWN, orientation=None):
     """The joint path ``q*(s)`` (Sect. 5, eq. 26): IK at the scaled spatial samples, fitted with RBFs.
 
     The TCP targets are ``g + E (y_Delta,k - g_r)`` (the spatial samples scaled like the GDMP,
-    eq. 9, 14) with a fixed orientation; the IK is warm-started from the home pose and along the
+    eq. 9, 14) with the fixed ``rotation`` or, given ``orientation`` (an OrientationPath,
+    :func:`gdmp_jax.orientation.adapt` it first for a new start or goal), ``R*(s_k)``; the IK is warm-started from the home pose and along the
     path, and the joint angles are fitted by the same endpoint-constrained RBF least squares as
     ``y*(s)`` (eq. 10-11), so ``q*'`` and ``q*''`` come from :func:`gdmp_jax.path.evaluate`.
 
@@ -208,6 +212,11 @@ def fit_joint_path(samples, path, start=None, goal=None, n_basis: int = 22, rota
     eta = scaling(path, start, goal)
     count = int(samples.count)
     targets = goal + eta * (samples.y[:count, :3] - path.goal)
+    if orientation is not None:
+        from gdmp_jax.orientation import evaluate_orientation
+        from gdmp_jax.quaternion import to_matrix
+
+        rotation = to_matrix(evaluate_orientation(orientation, samples.s[:count])[0])
     q, _ = inverse_kinematics(targets, rotation=rotation)
     joints = jnp.concatenate([q, jnp.broadcast_to(q[-1], (samples.s.shape[0] - count, 7))], axis=0)
     return fit_path(samples._replace(y=joints), n_basis)
