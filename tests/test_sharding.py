@@ -14,6 +14,7 @@ from gdmp_jax.sharding import shard_batch
 SCRIPT = r"""
 import json
 import gdmp_jax, jax, jax.numpy as jnp, numpy as np
+jax.config.update("jax_enable_x64", True)
 from gdmp_jax.demos import make_demo
 from gdmp_jax.dmp import rollout
 from gdmp_jax.io import fit_model
@@ -59,6 +60,7 @@ def test_shard_batch_rejects_mismatched_batches():
 TUNING_SCRIPT = r"""
 import json
 import gdmp_jax, jax, jax.numpy as jnp
+jax.config.update("jax_enable_x64", True)
 from gdmp_jax.demos import make_demo
 from gdmp_jax.hri import LoopConfig, loop_params
 from gdmp_jax.io import fit_model
