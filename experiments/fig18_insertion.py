@@ -69,19 +69,43 @@ def normal_force(record, dt):
     return np.mean(np.linalg.norm(force, axis=-1) - np.abs(np.sum(force * v_hat, axis=-1)), axis=-1)
 
 
-def run(name, fitted, path, holes, config, robot, speed, t0, s_turn=np.inf, humans=HUMANS, seeds=SEEDS):
-    """One vmapped call over holes x humans x seeds; returns metrics and records."""
+def batch(path, holes, speed, t0, s_turn=np.inf, humans=HUMANS, seeds=SEEDS):
+    """The loop parameters and goals of holes x humans x seeds."""
     grid = np.array([(h, k, b, s) for h in range(len(holes)) for k, b in humans for s in seeds])
     goals = jnp.asarray(holes[grid[:, 0].astype(int)])
     params = loop_params(path, m=2.0, b=17.0, t0=t0, k_h=grid[:, 1], b_h=grid[:, 2], seed=grid[:, 3].astype(int),
                          speed=speed, tremor=0.5, s_turn=s_turn)
+    return params, goals
 
+
+def vmapped(name, fitted, path, config, robot):
+    """``(params, goals) -> LoopMetrics`` of method ``name``, vmapped over the batch."""
     def one(p, goal):
         return simulate(path, p, config, goal=goal, robot=robot, guide=guide(name, fitted.get(name), path.start, goal))
 
+    return jax.vmap(one)
+
+
+def run(name, fitted, path, holes, config, robot, speed, t0, s_turn=np.inf, humans=HUMANS, seeds=SEEDS):
+    """One vmapped call over holes x humans x seeds; returns metrics and records."""
+    params, goals = batch(path, holes, speed, t0, s_turn, humans, seeds)
     start = time.perf_counter()
-    out = jax.block_until_ready(jax.jit(jax.vmap(one))(params, goals))
+    out = jax.block_until_ready(jax.jit(vmapped(name, fitted, path, config, robot))(params, goals))
     return out, time.perf_counter() - start, goals
+
+
+def one_call(fitted, path, holes, config, robot, speed, t0):
+    """Every method x holes x humans x seeds as one compiled call (metrics only): the wall time
+    of the first call (with compilation) and of the second."""
+    params, goals = batch(path, holes, speed, t0)
+    config = config._replace(record=False)
+    every = jax.jit(lambda p, g: {name: vmapped(name, fitted, path, config, robot)(p, g) for name in METHODS})
+    walls = []
+    for _ in range(2):
+        start = time.perf_counter()
+        jax.block_until_ready(every(params, goals))
+        walls.append(time.perf_counter() - start)
+    return {"loops": len(METHODS) * int(goals.shape[0]), "first_call_s": walls[0], "second_call_s": walls[1]}
 
 
 def main() -> None:
@@ -94,6 +118,8 @@ def main() -> None:
     ap.add_argument("--speed", type=float, default=0.1, help="speed of the human's intention [m/s]")
     ap.add_argument("--duration", type=float, default=14.0, help="time limit [s]")
     ap.add_argument("--t0", type=float, default=0.01, help="delay on the robot's command path [s]")
+    ap.add_argument("--time-one-call", action="store_true",
+                    help="also time every method x hole x arm x seed as one compiled call")
     args = ap.parse_args()
     t, y = demonstration(args.demo)
     os.makedirs(args.out, exist_ok=True)
@@ -133,6 +159,9 @@ def main() -> None:
     files = plot(records, methods, np.asarray(y), args.out)
     result = {"methods": methods, "robot": args.robot, "t0_s": args.t0, "holes": holes.tolist(), "humans": HUMANS, "seeds": list(SEEDS),
               "time_limit_s": args.duration, "speed_m_s": args.speed, "wall_s_per_method": walls, "figures": files}
+    if args.time_one_call:
+        result["one_call"] = one_call(fitted, path, holes, config, robot, args.speed, args.t0)
+        print("one call:", result["one_call"])
     write_json(os.path.abspath(os.path.join(args.out, "fig19.json")), result)
 
 

@@ -384,7 +384,7 @@ def _parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("demo", parents=[common], help="the main job on an embedded demonstration: sample, fit, reproduce, adapt")
     p.add_argument("--out", default="gdmp_demo", help="output folder (default: gdmp_demo)")
-    p.add_argument("--kind", default="insertion", choices=["insertion", "curve"], help="embedded demonstration")
+    p.add_argument("--kind", default="insertion", choices=["insertion", "curve", "welding"], help="embedded demonstration")
     p.add_argument("--seed", type=int, default=0, help="tremor seed")
     p.add_argument("--delta", type=float, default=0.006, help="spatial period Delta [m] (default 0.006)")
     p.set_defaults(run=_cmd_demo, folders=("out",))

@@ -12,6 +12,9 @@ Two embedded demonstrations:
     descent into the hole, rest 2 s (about 13 s, 0.6 m).
 ``"curve"``
     Rest 2 s, a curved 3-D path with a 3 s pause midway, rest 2 s (about 14 s, 1.1 m).
+``"welding"``
+    A seam over four sections of a plate (Fig. 20a): four straight welds in the plate's plane
+    ``z = 0.15 m``, a 1 s pause at each corner (about 15 s, 0.8 m).
 """
 
 from __future__ import annotations
@@ -25,7 +28,7 @@ __all__ = ["Demonstration", "make_demo", "with_orientation", "DEMO_KINDS", "HAND
 #: The quaternion (w, x, y, z) of the Panda hand pointing down, ``diag(1, -1, -1)``.
 HAND_DOWN = (0.0, 1.0, 0.0, 0.0)
 
-DEMO_KINDS = ("insertion", "curve")
+DEMO_KINDS = ("insertion", "curve", "welding")
 
 
 class Demonstration(NamedTuple):
@@ -80,6 +83,12 @@ def _segments(kind: str):
             (3.5, bezier([b, (0.45, 0.10, 0.40), (0.20, 0.25, 0.45), c])),
             (2.0, rest(c)),
         ]
+    if kind == "welding":
+        corners = [(0.40, -0.20, 0.15), (0.60, -0.20, 0.15), (0.60, 0.00, 0.15), (0.40, 0.00, 0.15), (0.40, 0.20, 0.15)]
+        segments = [(2.0, rest(corners[0]))]
+        for a, b in zip(corners[:-1], corners[1:]):
+            segments += [(2.0, line(a, b)), (1.0, rest(b))]
+        return segments + [(1.0, rest(corners[-1]))]
     raise ValueError(f"kind must be one of {DEMO_KINDS}, got {kind!r}")
 
 

@@ -68,11 +68,14 @@ class RobotParams(NamedTuple):
 
 class Human(NamedTuple):
     """The human arm: stiffness ``k_h`` [N/m] and damping ``b_h`` [N s/m] (>= 0), peak ``tremor``
-    force per axis [N] (8-12 Hz) and its integer ``seed``."""
+    force per axis [N] (8-12 Hz), peak ``wander`` [m] of a slow drift of the intention off the
+    task (0.3 and 0.7 Hz per axis: a hand that errs, as in welding, Sect. 7.4) and the integer
+    ``seed`` of both."""
 
     k_h: jax.Array
     b_h: jax.Array
     tremor: jax.Array
+    wander: jax.Array
     seed: jax.Array
 
 
@@ -259,6 +262,7 @@ def loop_params(
     tremor=0.0,
     seed=0,
     s_turn=np.inf,
+    wander=0.0,
 ) -> LoopParams:
     """Build (and broadcast to one batch shape) the parameters of closed loops.
 
@@ -268,14 +272,14 @@ def loop_params(
     target = path.goal if target is None else target
     s_stop = path.s_f if s_stop is None else s_stop
     scalars = dict(m=m, b=b, t0=t0, tau=tau, k_h=k_h, b_h=b_h, speed=speed, s_start=s_start, s_stop=s_stop, tremor=tremor,
-                   s_turn=s_turn)
+                   s_turn=s_turn, wander=wander)
     target = jnp.asarray(target, dtype=path.weights.dtype)
     shape = jnp.broadcast_shapes(*(jnp.shape(v) for v in scalars.values()), jnp.shape(seed), target.shape[:-1])
     v = {k: jnp.broadcast_to(jnp.asarray(x, dtype=path.weights.dtype), shape) for k, x in scalars.items()}
     return LoopParams(
         admittance=Admittance(m=v["m"], b=v["b"]),
         robot=RobotParams(t0=v["t0"], tau=v["tau"]),
-        human=Human(k_h=v["k_h"], b_h=v["b_h"], tremor=v["tremor"],
+        human=Human(k_h=v["k_h"], b_h=v["b_h"], tremor=v["tremor"], wander=v["wander"],
                     seed=jnp.broadcast_to(jnp.asarray(seed, dtype=jnp.int32), shape)),
         task=TaskParams(target=jnp.broadcast_to(target, shape + (3,)), speed=v["speed"], s_start=v["s_start"],
                         s_stop=v["s_stop"], s_turn=v["s_turn"]),
@@ -286,7 +290,7 @@ def validate_params(params: LoopParams, config: LoopConfig) -> None:
     """Host-side checks of a (batch of) loop parameters; ``ValueError`` naming the argument."""
     adm, rob, hum, task = params
     _validation.loop_parameters(adm.m, adm.b, rob.t0, hum.k_h, hum.b_h)
-    for name, value in (("tau", rob.tau), ("speed", task.speed), ("tremor", hum.tremor)):
+    for name, value in (("tau", rob.tau), ("speed", task.speed), ("tremor", hum.tremor), ("wander", hum.wander)):
         _validation.positive(name, value, allow_zero=True)
     _validation.as_finite("target", task.target)
     _validation.positive("dt", config.dt)
@@ -322,6 +326,20 @@ def validate_params(params: LoopParams, config: LoopConfig) -> None:
 def _tremor_phases(human: Human, dtype):
     """Seeded phases ``(3 frequencies, 3 axes)`` of the tremor, drawn once per loop."""
     return jax.random.uniform(jax.random.key(human.seed), (3, 3), maxval=2 * jnp.pi, dtype=dtype)
+
+
+def _wander_phases(human: Human, dtype):
+    """Seeded phases ``(2 frequencies, 3 axes)`` of the wander (the seed's second stream)."""
+    return jax.random.uniform(jax.random.fold_in(jax.random.key(human.seed), 1), (2, 3), maxval=2 * jnp.pi, dtype=dtype)
+
+
+def _wander(human: Human, phases, t, dtype):
+    """The intention's drift off the task and its rate: per axis, two sinusoids (0.3 and 0.7 Hz)
+    of seeded phases, peak ``wander`` [m]."""
+    omega = 2 * jnp.pi * jnp.array([0.3, 0.7], dtype=dtype)[:, None]
+    wave = jnp.sum(jnp.sin(omega * t + phases), axis=0) / 2.0
+    rate = jnp.sum(omega * jnp.cos(omega * t + phases), axis=0) / 2.0
+    return human.wander * wave, human.wander * rate
 
 
 def _tremor_force(human: Human, phases, t):
@@ -417,7 +435,8 @@ def simulate(
         rate = jnp.where(back, jnp.where(s_h > 0, -speed, 0.0), jnp.where(s_h < s_end, speed, 0.0))
         point, slope = scaled(s_h, 1)
         moving = task.speed > 0
-        return jnp.where(moving, point, task.target), jnp.where(moving, slope * rate, 0.0)
+        drift, drift_rate = _wander(human, wander_phases, t, dtype)
+        return jnp.where(moving, point, task.target) + drift, jnp.where(moving, slope * rate, 0.0) + drift_rate
 
     def storage(ref: Reference, xdot, y, ydot):
         """Eq. (32): ``1/2 e'^T e' + 1/2 e^T K e + 1/2 m xdot^2`` for ``e = y - y_ref``."""
@@ -426,6 +445,7 @@ def simulate(
 
     zero = jnp.zeros((), dtype)
     phases = _tremor_phases(human, dtype)
+    wander_phases = _wander_phases(human, dtype)
     state0 = law.init()
     phase0 = law.phase(state0)
     ref0 = reference(phase0)

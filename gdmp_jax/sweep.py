@@ -28,7 +28,7 @@ __all__ = ["GRID_KEYS", "METRIC_NAMES", "HUMANS", "sweep_loops", "margin_map", "
 HUMANS = ((100.0, 5.0), (300.0, 10.0), (800.0, 20.0), (2000.0, 30.0), (200.0, 15.0), (500.0, 10.0), (1200.0, 25.0), (4000.0, 30.0))
 
 #: The loop parameters a grid may span (see :class:`gdmp_jax.hri.LoopParams`).
-GRID_KEYS = ("m", "b", "t0", "tau", "k_h", "b_h", "speed", "s_start", "s_stop", "tremor", "seed")
+GRID_KEYS = ("m", "b", "t0", "tau", "k_h", "b_h", "speed", "s_start", "s_stop", "tremor", "wander", "seed")
 #: The scalar metrics a sweep returns (see :class:`gdmp_jax.hri.LoopMetrics`).
 METRIC_NAMES = tuple(f for f in LoopMetrics._fields if f != "trajectory")
 

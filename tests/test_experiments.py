@@ -44,3 +44,26 @@ def test_fig18_writes_fig19_for_every_method(tmp_path, robot):
         assert keys <= set(m), name
     assert result["methods"]["gdmp"]["completed_fraction"] == 1.0 and result["methods"]["gdmp"]["reversible"]
     assert result["methods"]["rdmp"]["completed_fraction"] == 0.0
+
+
+def test_fig20_welding_guides_the_erring_hand(tmp_path):
+    run_script("fig20_welding.py", tmp_path, "--duration", "12")
+    methods = json.loads((tmp_path / "fig20.json").read_text())["methods"]
+    assert set(methods) == {"gc", "dmp", "gdmp"} and all(m["finite"] for m in methods.values())
+    # the fixture keeps the hand nearer the seam than gravity compensation, at a fraction of the
+    # force the classical DMP's own clock costs (Sect. 7.4, Fig. 20b third row)
+    assert methods["gdmp"]["error_mean_m"] < methods["gc"]["error_mean_m"]
+    assert methods["gdmp"]["force_mean_N"] < 0.2 * methods["dmp"]["force_mean_N"]
+
+
+def test_fig16_mjx_identifies_the_panda_and_compares_the_maps(tmp_path):
+    pytest.importorskip("mujoco.mjx")
+    run_script("fig16_mjx.py", tmp_path, "--n", "3", "--duration", "4")
+    result = json.loads((tmp_path / "fig16_mjx.json").read_text())
+    ident = result["identification"]
+    # a lagging position loop: phase falls with frequency, delay of tens of ms at 10-40 rad/s
+    assert all(a > b for a, b in zip(ident["phase_deg"], ident["phase_deg"][1:]))
+    assert 0.005 < ident["equivalent_delay_s"][1] < 0.1 and ident["lag_model"]["tau_s"] > 0
+    for model in ("eq41_equivalent_delay", "lag_model"):
+        assert 0.0 <= result[model]["agreement_with_mjx"] <= 1.0
+    assert result["loops"] == 9 and (tmp_path / "fig16_mjx.png").stat().st_size > 0

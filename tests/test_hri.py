@@ -121,3 +121,19 @@ def test_extreme_valid_parameters_never_nan(path):
 def test_bad_input(path, kwargs, config, match):
     with pytest.raises(ValueError, match=match):
         simulate(path, loop_params(path, **kwargs), config)
+
+
+def test_wander_is_bounded_by_its_amplitude_and_its_rate_is_its_derivative(insertion_model):
+    from gdmp_jax.hri import _wander, _wander_phases
+
+    params = loop_params(insertion_model.path, wander=0.01, seed=3)
+    phases = _wander_phases(params.human, jnp.float64)
+    t = jnp.arange(0.0, 10.0, 1e-3)
+    drift, rate = jax.vmap(lambda tk: _wander(params.human, phases, tk, jnp.float64))(t)
+    # two unit-peak sinusoids averaged per axis: |drift| <= wander, and it comes near it
+    assert np.max(np.abs(drift)) <= 0.01 + 1e-12 and np.max(np.abs(drift)) > 0.006
+    np.testing.assert_allclose(np.gradient(np.asarray(drift), 1e-3, axis=0)[1:-1], rate[1:-1], atol=1e-7)
+    # and it moves the hand of a gravity-compensation-like loop off the path
+    run = jax.vmap(lambda p: simulate(insertion_model.path, p, LoopConfig(duration=3.0)))
+    out = run(loop_params(insertion_model.path, k_h=300.0, b_h=10.0, speed=0.1, wander=np.array([0.0, 0.01])))
+    assert float(out.effort[1]) > float(out.effort[0])
