@@ -520,6 +520,9 @@ def min_time_phase(path: GeometricPath, lim: Limits, eta=None, joint_path: Geome
         raise ValueError(f"n_intervals must be an integer >= 2, got {n_intervals}")
     if degree not in (1, 2):
         raise ValueError(f"degree must be 1 or 2, got {degree}")
+    if not 0 < n_cells * oversample <= _validation.MAX_STEPS:
+        raise ValueError(f"n_cells * oversample = {n_cells * oversample:,} output samples must lie in "
+                         f"[1, {_validation.MAX_STEPS:,}]")
     coarsest = n_cells / 2 ** (schedule.levels - 1)
     if coarsest < 8 or coarsest != int(coarsest) or oversample < 1:
         raise ValueError(f"n_cells must be a multiple of 2**(levels - 1) with at least 8 cells on the coarsest level, "
