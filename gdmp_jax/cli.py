@@ -302,13 +302,19 @@ def _task_path(model_file):
 MAX_LOOPS = 10_000_000
 
 
+def _axis_count(name: str, values) -> int:
+    """The number of values of ``LO HI N`` (N) or of a single value (1); ``ValueError`` otherwise."""
+    if len(values) == 1:
+        return 1
+    if len(values) == 3 and float(values[2]).is_integer() and 1 <= values[2] <= MAX_LOOPS:
+        return int(values[2])
+    raise ValueError(f"--{name} takes one value or LO HI N with 1 <= N <= {MAX_LOOPS:,}, got {values}")
+
+
 def _axis(name: str, values) -> list:
     """``LO HI N`` (a linspace) or a single value."""
-    if len(values) == 1:
-        return [values[0]]
-    if len(values) == 3 and float(values[2]).is_integer() and 1 <= values[2] <= MAX_LOOPS:
-        return np.linspace(values[0], values[1], int(values[2])).tolist()
-    raise ValueError(f"--{name} takes one value or LO HI N with 1 <= N <= {MAX_LOOPS:,}, got {values}")
+    count = _axis_count(name, values)
+    return [values[0]] if len(values) == 1 else np.linspace(values[0], values[1], count).tolist()
 
 
 def _cmd_sweep(args) -> dict:
@@ -320,10 +326,10 @@ def _cmd_sweep(args) -> dict:
     if not 0 <= args.stop_at <= 1:
         raise ValueError(f"--stop-at must lie in [0, 1] (a fraction of s_f), got {args.stop_at:g}")
     path = _task_path(args.model)
-    counts = [1 if len(v) == 1 else v[2] for v in (args.m, args.b, args.t0, args.kh, args.bh)]
-    if np.prod(counts, dtype=float) > MAX_LOOPS:
-        raise ValueError(f"the grid holds {np.prod(counts, dtype=float):.3g} loops, more than {MAX_LOOPS:,}: "
-                         f"sweep it in parts")
+    axes = {"m": args.m, "b": args.b, "t0": args.t0, "kh": args.kh, "bh": args.bh}
+    loops = np.prod([_axis_count(name, values) for name, values in axes.items()], dtype=float)
+    if loops > MAX_LOOPS:
+        raise ValueError(f"the grid holds {loops:.3g} loops, more than {MAX_LOOPS:,}: sweep it in parts")
     grid = {"m": _axis("m", args.m), "b": _axis("b", args.b), "t0": _axis("t0", args.t0),
             "k_h": _axis("kh", args.kh), "b_h": _axis("bh", args.bh)}
     s_stop = args.stop_at * float(path.s_f) if args.task == "stop" else float(path.s_f)
