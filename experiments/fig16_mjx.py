@@ -141,7 +141,7 @@ def main() -> None:
     figure = plot_maps(margin_map(grid), "phase_margin", where("fig16_mjx.png"),
                        overlay={"values": oscillation[:, :, None, None, None], "level": 0.01,
                                 "label": "MJX Panda oscillation boundary"},
-                       title=f"PM of eq. (41) at the Panda's equivalent delay {1e3 * t_map:.1f} ms (white: MJX oscillation)")
+                       title=f"t_eq {1e3 * t_map:.1f} ms; white: MJX boundary")
     write_json(where("fig16_mjx.json"), {
         "human": {"k_h": args.kh, "b_h": args.bh},
         "identification": {"frequencies_rad_s": FREQUENCIES.tolist(), "gain": gains.tolist(),
