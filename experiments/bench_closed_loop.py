@@ -6,6 +6,10 @@ Usage:
   python experiments/bench_closed_loop.py [--batches 1024 4096 65536] [--steps 2000] [--float32]
       [--mjx-batches 64 1024] [--fig12] [--host-devices N]
 
+``--fig12`` times the sweep both ways: per human (8 calls of 4,800 loops, as before) and as one
+``sweep_loops`` call over a zipped human axis, each with and after compilation, and checks that
+their metrics agree.
+
 The Fig. 12 sweep is 40 x 40 (m, b) x 3 t0 x 8 humans x 10 s at 1 kHz (38,400 loops,
 3.8e8 steps); the margin map is 200 x 200 (m, b) x 3 t0 x 4 humans, timed after compilation.
 """
@@ -70,13 +74,41 @@ def mjx_step_rate(batch, steps, repeat=2):
     return batch * steps / best_time(go, repeat)
 
 
-def fig12_sweep_time(path):
-    grid = {"m": np.linspace(0.2, 4, 40), "b": np.linspace(1.7, 34, 40), "t0": [0.0, 0.01, 0.02]}
-    start = time.perf_counter()
-    for k_h, b_h in HUMANS:
-        sweep_loops(path, grid, LoopConfig(duration=10.0), fixed=dict(k_h=k_h, b_h=b_h, speed=0.1, tremor=0.5),
-                    chunk=40 * 40 * 3, progress=False)
-    return time.perf_counter() - start
+FIG12 = {"m": np.linspace(0.2, 4, 40), "b": np.linspace(1.7, 34, 40), "t0": [0.0, 0.01, 0.02]}
+
+
+def fig12_per_human(path):
+    """The Fig. 12 sweep as before: one ``sweep_loops`` call of 4,800 loops per human."""
+    return [sweep_loops(path, FIG12, LoopConfig(duration=10.0), fixed=dict(k_h=k_h, b_h=b_h, speed=0.1, tremor=0.5),
+                        chunk=40 * 40 * 3, progress=False) for k_h, b_h in HUMANS]
+
+
+def fig12_one_call(path):
+    """The whole Fig. 12 sweep, the humans a zipped axis, in the chunks ``sweep_loops`` sizes."""
+    return sweep_loops(path, {**FIG12, "k_h,b_h": HUMANS}, LoopConfig(duration=10.0),
+                       fixed=dict(speed=0.1, tremor=0.5), progress=False)
+
+
+def fig12_times(path) -> dict:
+    """Wall times of both ways, each with compilation (first call) and after it, and the largest
+    relative difference of their metrics."""
+    times = {}
+    for name, fn in (("per_human", fig12_per_human), ("one_call", fig12_one_call)):
+        start = time.perf_counter()
+        result = fn(path)
+        first = time.perf_counter() - start
+        start = time.perf_counter()
+        fn(path)
+        times[name] = {"first_call_s": first, "after_compilation_s": time.perf_counter() - start}
+        times[name]["result"] = result
+    per_human, one = times["per_human"].pop("result"), times["one_call"].pop("result")
+    worst = 0.0
+    for k, part in enumerate(per_human):
+        for metric in ("cos_theta_rms", "sdot_rmsd", "effort", "tracking_error", "completion_time"):
+            a, b = np.asarray(one[metric])[..., k], np.asarray(part[metric])
+            worst = max(worst, float(np.max(np.abs(a - b) / np.maximum(np.abs(b), 1e-12))))
+    times["max_relative_metric_difference"] = worst
+    return times
 
 
 def margin_map_time():
@@ -123,8 +155,8 @@ def main() -> None:
     rows["margin_map_200x200x3x4_s"] = margin_map_time()
     print(f"phase-margin map 200x200x3x4: {rows['margin_map_200x200x3x4_s'] * 1e3:.2f} ms after compilation")
     if args.fig12:
-        rows["fig12_sweep_s"] = fig12_sweep_time(path)
-        print(f"Fig. 12 sweep (40x40x3x8 loops, 10 s at 1 kHz): {rows['fig12_sweep_s']:.1f} s")
+        rows["fig12"] = fig12_times(path)
+        print(f"Fig. 12 sweep (40x40x3x8 loops, 10 s at 1 kHz): {rows['fig12']}")
     write_json(f"bench_closed_loop_{jax.default_backend()}{args.tag}.json", rows)
 
 

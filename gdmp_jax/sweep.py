@@ -33,17 +33,44 @@ GRID_KEYS = ("m", "b", "t0", "tau", "k_h", "b_h", "speed", "s_start", "s_stop", 
 METRIC_NAMES = tuple(f for f in LoopMetrics._fields if f != "trajectory")
 
 
+def _names(key) -> tuple:
+    """The parameters an axis sets: one name, or several zipped (``"k_h,b_h"``)."""
+    return tuple(key.split(","))
+
+
 def _flat_grid(grid: Mapping[str, object]):
-    unknown = set(grid) - set(GRID_KEYS)
+    """``(axes, flat, shape)``: the values of each axis, every parameter flattened over the
+    Cartesian product of the axes, and the product's shape. An axis named ``"k_h,b_h"`` holds
+    ``(n, 2)`` rows that set both parameters together (a zipped axis: paired humans)."""
+    unknown = {name for key in grid for name in _names(key)} - set(GRID_KEYS)
     if unknown:
         raise ValueError(f"unknown grid parameter(s) {sorted(unknown)}; use {GRID_KEYS}")
-    axes = {k: np.atleast_1d(np.asarray(v, dtype=float)) for k, v in grid.items()}
-    for k, v in axes.items():
-        if v.ndim != 1 or v.size == 0:
-            raise ValueError(f"grid parameter {k} must be a non-empty 1-D list of values, got shape {v.shape}")
-    mesh = np.meshgrid(*axes.values(), indexing="ij")
-    shape = mesh[0].shape if mesh else ()
-    return axes, {k: m.ravel() for k, m in zip(axes, mesh)}, shape
+    axes = {}
+    for key, values in grid.items():
+        v = np.asarray(values, dtype=float)
+        v = v.reshape(-1, 1) if len(_names(key)) == 1 and v.ndim <= 1 else v
+        if v.ndim != 2 or v.shape[0] == 0 or v.shape[1] != len(_names(key)):
+            raise ValueError(f"grid axis {key} must be a non-empty list of {len(_names(key))}-value rows, got shape {v.shape}")
+        axes[key] = v if len(_names(key)) > 1 else v[:, 0]
+    index = np.meshgrid(*(np.arange(len(v)) for v in axes.values()), indexing="ij")
+    shape = index[0].shape if index else ()
+    flat = {}
+    for (key, v), i in zip(axes.items(), index):
+        rows = np.asarray(v).reshape(len(v), -1)[i.ravel()]
+        flat.update({name: rows[:, j] for j, name in enumerate(_names(key))})
+    return axes, flat, shape
+
+
+def _chunk_size(total: int, config: LoopConfig) -> int:
+    """Loops per device call: the whole grid on an accelerator when a quarter of its memory holds
+    it (a loop carries its delay line and a few hundred numbers), else as many as fit; 4,096 on
+    the CPU, where the calls are long enough for a progress bar to be worth following."""
+    device = jax.devices()[0]
+    if device.platform == "cpu":
+        return 4096
+    per_loop = 8 * (6 * (int(round(config.max_delay / config.dt)) + 1) + 512)
+    memory = (device.memory_stats() or {}).get("bytes_limit", 16 * 2**30) * len(jax.local_devices())
+    return int(max(1, min(total, memory // 4 // per_loop)))
 
 
 def sweep_loops(
@@ -53,7 +80,7 @@ def sweep_loops(
     *,
     fixed: Mapping[str, object] | None = None,
     robot=None,
-    chunk: int = 4096,
+    chunk: int | None = None,
     progress: bool = True,
 ) -> dict:
     """Closed-loop metrics over the Cartesian product of ``grid``.
@@ -61,11 +88,14 @@ def sweep_loops(
     Parameters
     ----------
     path : GeometricPath.
-    grid : ``{name: 1-D values}`` over :data:`GRID_KEYS`, e.g. ``{"m": ..., "b": ..., "t0": ...}``.
+    grid : ``{name: 1-D values}`` over :data:`GRID_KEYS`, e.g. ``{"m": ..., "b": ..., "t0": ...}``;
+        a key ``"k_h,b_h"`` with ``(n, 2)`` rows is one axis that sets both (e.g. :data:`HUMANS`).
     config : LoopConfig (static).
     fixed : other :func:`~gdmp_jax.hri.loop_params` arguments shared by every loop (e.g. ``target``).
     robot : robot model for :func:`~gdmp_jax.hri.simulate` (default: ideal/delay/low-pass tracking).
-    chunk : loops per device call (memory stays O(chunk)). progress : show a tqdm bar.
+    chunk : loops per device call (memory stays O(chunk)); default the whole grid on a GPU/TPU
+        when it fits in a quarter of the memory of the local devices, 4,096 on the CPU.
+        progress : show a tqdm bar (one step per chunk).
 
     Returns
     -------
@@ -76,6 +106,7 @@ def sweep_loops(
     params = loop_params(path, **{**(fixed or {}), **flat})
     validate_params(params, config)
     total = int(np.prod(shape))
+    chunk = _chunk_size(total, config) if chunk is None else int(chunk)
     run = jax.vmap(lambda p: simulate(path, p, config, robot=robot)._replace(trajectory=None))
     pieces = []
     starts = range(0, total, chunk)
@@ -107,13 +138,14 @@ def margin_map(grid: Mapping[str, object]) -> dict:
 
 
 def write_csv(filename, result: dict) -> str:
-    """One row per grid point: the grid values, then every result array of the grid's shape."""
+    """One row per grid point: the grid values (a zipped axis gives one column per parameter),
+    then every result array of the grid's shape."""
     axes = result["axes"]
     names = [k for k, v in result.items() if k != "axes" and np.ndim(v) == len(axes)]
     with atomic_write(filename, "w", newline="", encoding="utf-8") as fh:
         writer = csv.writer(fh)
-        writer.writerow([*axes, *names])
+        writer.writerow([*(name for key in axes for name in _names(key)), *names])
         for index in itertools.product(*(range(len(v)) for v in axes.values())):
-            row = [axes[k][i] for k, i in zip(axes, index)] + [result[n][index] for n in names]
+            row = [x for k, i in zip(axes, index) for x in np.atleast_1d(axes[k][i])] + [result[n][index] for n in names]
             writer.writerow([f"{float(x):.6g}" for x in row])
     return str(filename)

@@ -137,3 +137,22 @@ def test_wander_is_bounded_by_its_amplitude_and_its_rate_is_its_derivative(inser
     run = jax.vmap(lambda p: simulate(insertion_model.path, p, LoopConfig(duration=3.0)))
     out = run(loop_params(insertion_model.path, k_h=300.0, b_h=10.0, speed=0.1, wander=np.array([0.0, 0.01])))
     assert float(out.effort[1]) > float(out.effort[0])
+
+
+def test_a_zipped_human_axis_equals_one_sweep_per_human(insertion_model, tmp_path):
+    from gdmp_jax.sweep import sweep_loops, write_csv
+
+    path, humans = insertion_model.path, [(300.0, 10.0), (2000.0, 30.0)]
+    grid, config, fixed = {"m": [0.5, 2.0], "b": [5.0, 17.0]}, LoopConfig(duration=1.0), dict(speed=0.1, tremor=0.5)
+    together = sweep_loops(path, {**grid, "k_h,b_h": humans}, config, fixed=fixed, chunk=3, progress=False)
+    for k, (k_h, b_h) in enumerate(humans):
+        alone = sweep_loops(path, grid, config, fixed={**fixed, "k_h": k_h, "b_h": b_h}, progress=False)
+        for metric in ("cos_theta_rms", "effort", "sdot_rmsd", "passivity_residual"):
+            np.testing.assert_allclose(together[metric][..., k], alone[metric], rtol=1e-12, atol=1e-15)
+    write_csv(tmp_path / "s.csv", together)
+    header = (tmp_path / "s.csv").read_text().splitlines()[0].split(",")
+    assert header[:4] == ["m", "b", "k_h", "b_h"]
+    rows = np.loadtxt(tmp_path / "s.csv", delimiter=",", skiprows=1)
+    assert rows.shape[0] == 8 and set(map(tuple, rows[:, 2:4])) == set(humans)
+    with pytest.raises(ValueError, match="2-value rows"):
+        sweep_loops(path, {"k_h,b_h": [1.0, 2.0, 3.0]}, config)
