@@ -106,7 +106,10 @@ def fig12_times(path) -> dict:
     for k, part in enumerate(per_human):
         for metric in ("cos_theta_rms", "sdot_rmsd", "effort", "tracking_error", "completion_time"):
             a, b = np.asarray(one[metric])[..., k], np.asarray(part[metric])
-            worst = max(worst, float(np.max(np.abs(a - b) / np.maximum(np.abs(b), 1e-12))))
+            same = (a == b) | (np.isnan(a) & np.isnan(b))  # a diverged loop is NaN both ways
+            with np.errstate(invalid="ignore"):
+                relative = np.where(same, 0.0, np.abs(a - b) / np.maximum(np.abs(b), 1e-12))
+            worst = max(worst, float(np.max(np.where(np.isnan(relative), np.inf, relative))))
     times["max_relative_metric_difference"] = worst
     return times
 
