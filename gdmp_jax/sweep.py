@@ -61,6 +61,26 @@ def _flat_grid(grid: Mapping[str, object]):
     return axes, flat, shape
 
 
+_RUNS: dict = {}
+
+
+def _batched_loops(path: GeometricPath, config: LoopConfig, robot):
+    """``params -> LoopMetrics`` vmapped over the loops of ``path``, one function object per
+    ``(path, config, robot)``, so that a sweep that repeats traces and compiles once.
+
+    The path stays a constant of the function (as an argument, XLA's GPU algebraic simplifier
+    fails on the float32 loop: docs/known-issues.md), so the cache holds the path it was built
+    for and checks identity; it keeps the last 16 functions."""
+    key = (id(path), config, id(robot))
+    entry = _RUNS.get(key)
+    if entry is None or entry[0] is not path or entry[1] is not robot:
+        run = jax.vmap(lambda p: simulate(path, p, config, robot=robot)._replace(trajectory=None))
+        entry = _RUNS[key] = (path, robot, run)
+        while len(_RUNS) > 16:
+            _RUNS.pop(next(iter(_RUNS)))
+    return entry[2]
+
+
 def _chunk_size(total: int, config: LoopConfig) -> int:
     """Loops per device call: the whole grid on an accelerator when a quarter of its memory holds
     it (a loop carries its delay line and a few hundred numbers), else as many as fit; 4,096 on
@@ -107,7 +127,7 @@ def sweep_loops(
     validate_params(params, config)
     total = int(np.prod(shape))
     chunk = _chunk_size(total, config) if chunk is None else int(chunk)
-    run = jax.vmap(lambda p: simulate(path, p, config, robot=robot)._replace(trajectory=None))
+    run = _batched_loops(path, config, robot)
     pieces = []
     starts = range(0, total, chunk)
     if progress:
