@@ -457,7 +457,9 @@ def simulate(
 
     def step(c: _Carry, k):
         t = k * dt
-        y_m, ydot_m = robot.output(c.robot, params)
+        # the robot may compute in its own precision (MJX's model is float64 under x64): the
+        # loop reads its hand in the loop's dtype, so a float32 loop stays float32
+        y_m, ydot_m = (jnp.asarray(v, dtype) for v in robot.output(c.robot, params))
         x_h, xdot_h = intention(t)
         force = human.k_h * (x_h - y_m) + human.b_h * (xdot_h - ydot_m) + _tremor_force(human, phases, t)
         phase = law.phase(c.law)

@@ -95,3 +95,21 @@ def test_joint_path_reproduces_the_task_path(insertion_model):
     expected = goal + eta * (evaluate(path, s, order=0)[0] - path.goal)
     assert float(jnp.max(jnp.linalg.norm(tcp - expected, axis=-1))) < 5e-3  # two RBF fits of the same samples
     assert bool(jnp.all(jnp.isfinite(dq))) and bool(jnp.all(jnp.isfinite(ddq)))
+
+
+def test_a_float32_loop_runs_on_the_mjx_panda_and_stays_float32(insertion_model):
+    """MJX computes in float64 under x64; the loop reads the hand in its own dtype, so a float32
+    path gives a float32 loop whose metrics match the float64 loop's to float32's resolution
+    accumulated over 1,000 steps (1e-3 relative)."""
+    path = insertion_model.path
+    path32 = jax.tree.map(lambda x: x.astype(jnp.float32) if jnp.issubdtype(x.dtype, jnp.floating) else x, path)
+    q0, _ = inverse_kinematics(path.start[None])
+    robot = PandaRobot(1e-3, q0[0])
+    config = LoopConfig(duration=1.0)
+    out = {}
+    for name, p in (("f64", path), ("f32", path32)):
+        params = loop_params(p, m=2.0, b=17.0, k_h=300.0, b_h=10.0, speed=0.15, s_stop=0.3)
+        out[name] = jax.jit(lambda q, p=p: simulate(p, q, config, robot=robot)._replace(trajectory=None))(params)
+    assert out["f32"].tracking_error.dtype == jnp.float32 and bool(out["f32"].finite)
+    for metric in ("tracking_error", "effort", "s_final", "cos_theta_rms"):
+        np.testing.assert_allclose(getattr(out["f32"], metric), getattr(out["f64"], metric), rtol=1e-3)
