@@ -60,8 +60,8 @@ def check_output(filename, inputs=()) -> None:
     folder, and none of ``inputs`` (the files a command reads)."""
     name = os.fspath(filename)
     folder = os.path.dirname(os.path.abspath(name))
-    if os.path.isdir(name):
-        raise ValueError(f"cannot write {name}: it is a folder")
+    if not name or name.endswith((os.sep, "/")) or os.path.isdir(name):
+        raise ValueError(f"cannot write {name!r}: it names a folder, not a file")
     if not os.path.isdir(folder):
         raise ValueError(f"cannot write {name}: the folder {folder} does not exist")
     if not os.access(folder, os.W_OK | os.X_OK) or (os.path.exists(name) and not os.access(name, os.W_OK)):

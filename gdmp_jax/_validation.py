@@ -83,6 +83,8 @@ def step_count(length: float, dt: float) -> int:
         ``dt <= 0``, ``dt`` longer than ``length``, or more than :data:`MAX_STEPS` points.
     """
     dt = float(positive("dt", dt))
+    if not math.isfinite(length):
+        raise ValueError(f"the motion's duration must be finite, got {length}")
     if dt > length:
         raise ValueError(f"dt={dt:g} s exceeds the duration of the motion ({length:g} s)")
     count = math.ceil(length / dt - 1e-9) + 1

@@ -104,6 +104,8 @@ def _cmd_fit(args) -> dict:
     primitive = get(args.method)
     t, y = load_demo(args.demo)
     options = _fit_options(args)
+    if options.get("n_basis", 0) > len(t):
+        raise ValueError(f"--n-basis ({options['n_basis']}) must not exceed the demonstration's {len(t)} samples")
     params = primitive.fit(t, y if args.method == "gdmp" else y[:, :3], **options)
     if args.panda:
         params = with_joint_path(params)
@@ -401,7 +403,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--kind", default="insertion", choices=["insertion", "curve", "welding"], help="embedded demonstration")
     p.add_argument("--seed", type=int, default=0, help="tremor seed")
     p.add_argument("--delta", type=float, default=0.006, help="spatial period Delta [m] (default 0.006)")
-    p.set_defaults(run=_cmd_demo, folders=("out",))
+    p.set_defaults(run=_cmd_demo, folders=(("out", ("model.npz", "summary.json")),))
 
     p = sub.add_parser("sample", parents=[common], help="spatially sample a demonstration file (Alg. 1)")
     p.add_argument("demo", help="demonstration file (.csv, .npy, .mat)")
@@ -435,7 +437,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--n-cells", type=int, default=512, help="spline cells in time (a multiple of 16, default 512)")
     p.add_argument("--figures", metavar="DIR", help="also write phase.png and ratios.png to DIR")
     p.add_argument("-o", "--output", required=True, help="output CSV: t,s,sdot,sddot,sdddot")
-    p.set_defaults(run=_cmd_plan, outputs=("output",), inputs=("model",), folders=("figures",))
+    p.set_defaults(run=_cmd_plan, outputs=("output",), inputs=("model",), folders=(("figures", ("phase.png", "ratios.png")),))
 
     p = sub.add_parser("reproduce", parents=[common], help="roll a saved model out under its own clock (the GDMP: the original timing law)")
     p.add_argument("model", help="model file written by 'gdmp fit' (any method)")
@@ -476,7 +478,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--dt", type=float, default=1e-3, help="step [s]")
     p.add_argument("--model", help="model file (default: the embedded insertion demonstration)")
     p.add_argument("--out", default="gdmp_sweep", help="output folder")
-    p.set_defaults(run=_cmd_sweep, inputs=("model",), folders=("out",))
+    p.set_defaults(run=_cmd_sweep, inputs=("model",), folders=(("out", ("sweep.csv", "sweep.npz")),))
 
     p = sub.add_parser("tune", parents=[common], help="tune the admittance (m, b) by gradient through the closed loop")
     p.add_argument("--kh", type=float, nargs="+", default=[300.0, 800.0, 2000.0], help="human stiffnesses [N/m]")
@@ -516,9 +518,13 @@ def _check_paths(args) -> None:
     inputs = [getattr(args, name) for name in getattr(args, "inputs", ())]
     for name in getattr(args, "outputs", ()):
         check_output(getattr(args, name), inputs)
-    for name in getattr(args, "folders", ()):
-        if getattr(args, name) is not None:
-            check_output_folder(getattr(args, name))
+    for name, files in getattr(args, "folders", ()):
+        folder = getattr(args, name)
+        if folder is not None:
+            check_output_folder(folder)
+            if os.path.isdir(folder):
+                for file in files:
+                    check_output(os.path.join(folder, file), inputs)
 
 
 def main(argv=None) -> int:

@@ -19,7 +19,7 @@ outward ``s''`` is set to 0, and after the step ``s`` is clamped with the outwar
 
 Everything is a pure function of arrays: :func:`simulate` ``jit``s and ``vmap``s over
 :class:`LoopParams`, grouped by role: :class:`Admittance` (m, b), :class:`RobotParams` (t0, tau),
-:class:`Human` (K_h, B_h, tremor, seed) and :class:`TaskParams` (the intention). Metrics are accumulated
+:class:`Human` (K_h, B_h, tremor, wander, seed) and :class:`TaskParams` (the intention). Metrics are accumulated
 in the scan carry, so memory is O(1) per loop unless ``record=True``.
 
 The passivity residual is ``max_t [S(t) - S(0) - int_0^t P_T dt]`` with the storage function

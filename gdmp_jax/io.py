@@ -118,12 +118,16 @@ def _load_npz(name: str) -> dict:
         with np.load(name, allow_pickle=False) as data:
             if not isinstance(data, np.lib.npyio.NpzFile):
                 raise ValueError("not an .npz archive")
-            return {k: data[k] for k in data.files}
+            arrays = {k: data[k] for k in data.files}
     except (OSError, EOFError, zipfile.BadZipFile, KeyError) as exc:
         raise ValueError(f"cannot read {name}: {exc or type(exc).__name__}") from None
     except ValueError as exc:
         reason = "it holds pickled Python objects, which are never loaded" if "pickle" in str(exc) else str(exc)
         raise ValueError(f"cannot read {name}: {reason}") from None
+    stray = [k for k, v in arrays.items() if not isinstance(v, np.ndarray)]
+    if stray:
+        raise ValueError(f"cannot read {name}: the member {stray[0]!r} is not a NumPy array")
+    return arrays
 
 
 def load_demo(filename: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
@@ -151,8 +155,13 @@ def load_demo(filename: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
             table = _numeric(np.load(name, allow_pickle=False), "the array")
         else:
             from scipy.io import loadmat
+            from scipy.io.matlab import MatReadError
 
-            data = {k: v for k, v in loadmat(name).items() if not k.startswith("__")}
+            try:
+                raw = loadmat(name)
+            except MatReadError as exc:  # an empty or truncated MAT file; not a ValueError
+                raise ValueError(str(exc)) from None
+            data = {k: v for k, v in raw.items() if not k.startswith("__")}
             if "t" in data and "y" in data:
                 table = np.column_stack([np.ravel(_numeric(data["t"], "'t'")), _numeric(data["y"], "'y'")])
             elif len(data) == 1:
@@ -247,6 +256,20 @@ def _check_path(prefix: str, path: GeometricPath) -> None:
         raise ValueError(f"{prefix}: the RBF widths and s_f must be > 0")
 
 
+#: Scalar parameters of the baselines that must be > 0 (time constants, durations, gains).
+_POSITIVE_FIELDS = ("tau", "duration", "alpha", "beta", "alpha_x", "stiffness", "damping")
+
+
+def _check_baseline(params) -> None:
+    """A baseline's parameters: every RBF path sound, its time constants and gains > 0."""
+    for name in params._fields:
+        value = getattr(params, name)
+        if isinstance(value, GeometricPath):
+            _check_path(f"params/{name}", value)
+        elif name in _POSITIVE_FIELDS and np.any(np.asarray(value) <= 0):
+            raise ValueError(f"params/{name} must be > 0, got {np.asarray(value).ravel()[0]:g}")
+
+
 def _check_gdmp(model: GDMPModel) -> None:
     """The structure of a GDMP model: shapes agree, widths > 0, samples increase in ``s`` and
     ``t``, the joint and orientation paths (if any) are sound and ``q0`` is a unit quaternion."""
@@ -261,6 +284,9 @@ def _check_gdmp(model: GDMPModel) -> None:
         q0 = np.asarray(model.orientation.q0)
         if q0.shape != (4,) or abs(np.linalg.norm(q0) - 1) > 1e-9:
             raise ValueError(f"params/orientation/q0 must be a unit quaternion (4,), got shape {q0.shape}")
+    if np.ndim(samples.count) != 0 or np.ndim(samples.s) != 1:
+        raise ValueError(f"params/samples: count must be a scalar and s 1-D, got shapes {np.shape(samples.count)}, "
+                         f"{np.shape(samples.s)}")
     count, capacity = int(samples.count), np.shape(samples.s)[-1]
     if np.shape(samples.t) != (capacity,) or np.shape(samples.y)[:1] != (capacity,) or not 2 <= count <= capacity:
         raise ValueError(f"params/samples: inconsistent shapes s {np.shape(samples.s)}, t {np.shape(samples.t)}, "
@@ -315,6 +341,8 @@ def load_primitive(filename: str | os.PathLike):
         params = _from_arrays("params", get(method).params_type, arrays)
         if method == "gdmp":
             _check_gdmp(params)
+        else:
+            _check_baseline(params)
     except KeyError as exc:
         raise ValueError(f"cannot read {name}: it lacks the field {exc.args[0]!r}") from None
     except ValueError as exc:

@@ -138,12 +138,12 @@ def _turning(a, b):
     k = jnp.cross(a, b)
     c = jnp.dot(a, b)
     cross = jnp.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]], a.dtype)
-    general = jnp.eye(3, dtype=a.dtype) + cross + cross @ cross / jnp.where(c > -0.999999, 1.0 + c, 1.0)
+    general = jnp.eye(3, dtype=a.dtype) + cross + cross @ cross / jnp.where(c > -1.0 + 1e-12, 1.0 + c, 1.0)
     # a and b opposite: a half turn about an axis u orthogonal to a
     u = jnp.cross(a, jnp.eye(3, dtype=a.dtype)[jnp.argmin(jnp.abs(a))])
     u = u / jnp.linalg.norm(u)
     half_turn = 2.0 * jnp.outer(u, u) - jnp.eye(3, dtype=a.dtype)
-    return jnp.where(c > -0.999999, general, half_turn)
+    return jnp.where(c > -1.0 + 1e-12, general, half_turn)
 
 
 def adapt(op: OrientationPath, start=None, goal=None, tol: float = 1e-6) -> OrientationPath:
@@ -169,6 +169,11 @@ def adapt(op: OrientationPath, start=None, goal=None, tol: float = 1e-6) -> Orie
                          "cannot be reached by rescaling it (give only a new start)")
     relative = quat.multiply(quat.conjugate(q_start), quat.unit(jnp.asarray(goal, op.q0.dtype)))
     v_new = quat.log(jnp.where(relative[0] < 0, -relative, relative))
+    # the same rotation the other way round, (theta - 2 pi) n: taken when it is nearer the
+    # demonstrated turn (a demonstration that turns past a half turn keeps its direction)
+    theta = jnp.maximum(jnp.linalg.norm(v_new), 1e-12)
+    other = v_new * (1.0 - 2.0 * jnp.pi / theta)
+    v_new = jnp.where(jnp.linalg.norm(other - v_g) < jnp.linalg.norm(v_new - v_g), other, v_new)
     scale = jnp.linalg.norm(v_new) / jnp.linalg.norm(v_g)
     k = scale * _turning(v_g, jnp.where(jnp.linalg.norm(v_new) > 0, v_new, v_g))
     r = op.rotation

@@ -42,9 +42,13 @@ def _flat_grid(grid: Mapping[str, object]):
     """``(axes, flat, shape)``: the values of each axis, every parameter flattened over the
     Cartesian product of the axes, and the product's shape. An axis named ``"k_h,b_h"`` holds
     ``(n, 2)`` rows that set both parameters together (a zipped axis: paired humans)."""
-    unknown = {name for key in grid for name in _names(key)} - set(GRID_KEYS)
+    names = [name for key in grid for name in _names(key)]
+    unknown = set(names) - set(GRID_KEYS)
     if unknown:
         raise ValueError(f"unknown grid parameter(s) {sorted(unknown)}; use {GRID_KEYS}")
+    twice = sorted({name for name in names if names.count(name) > 1})
+    if twice:
+        raise ValueError(f"grid parameter(s) {twice} set by more than one axis")
     axes = {}
     for key, values in grid.items():
         v = np.asarray(values, dtype=float)
@@ -81,12 +85,13 @@ def _batched_loops(path: GeometricPath, config: LoopConfig, robot):
     return entry[2]
 
 
-def _chunk_size(total: int, config: LoopConfig) -> int:
+def _chunk_size(total: int, config: LoopConfig, robot=None) -> int:
     """Loops per device call: the whole grid on an accelerator when a quarter of its memory holds
     it (a loop carries its delay line and a few hundred numbers), else as many as fit; 4,096 on
-    the CPU, where the calls are long enough for a progress bar to be worth following."""
+    the CPU, where the calls are long enough for a progress bar to be worth following, and
+    behind a robot model (the MJX Panda), whose state this estimate does not cover."""
     device = jax.devices()[0]
-    if device.platform == "cpu":
+    if device.platform == "cpu" or robot is not None:  # a robot's state (MJX data) is not estimated here
         return 4096
     per_loop = 8 * (6 * (int(round(config.max_delay / config.dt)) + 1) + 512)
     memory = (device.memory_stats() or {}).get("bytes_limit", 16 * 2**30) * len(jax.local_devices())
@@ -126,7 +131,9 @@ def sweep_loops(
     params = loop_params(path, **{**(fixed or {}), **flat})
     validate_params(params, config)
     total = int(np.prod(shape))
-    chunk = _chunk_size(total, config) if chunk is None else int(chunk)
+    chunk = _chunk_size(total, config, robot) if chunk is None else int(chunk)
+    if chunk < 1:
+        raise ValueError(f"chunk must be >= 1, got {chunk}")
     run = _batched_loops(path, config, robot)
     pieces = []
     starts = range(0, total, chunk)

@@ -67,7 +67,7 @@ CASES = {
     # files: writing
     "output is the input": (["sample", "F/demo.csv", "--delta", "0.006", "-o", "F/demo.csv"], "also an input"),
     "model over its input": (["plan", "F/model.npz", "--sdot-max", "1", "-o", "F/model.npz"], "also an input"),
-    "output is a folder": (["fit", "F/demo.csv", "--delta", "0.006", "-o", "F/"], "is a folder"),
+    "output is a folder": (["fit", "F/demo.csv", "--delta", "0.006", "-o", "F/"], "names a folder"),
     "no output folder": (["reproduce", "F/model.npz", "-o", "F/none/out.csv"], "does not exist"),
     "out folder is a file": (["demo", "--out", "F/demo.csv"], "is a file, not a folder"),
     "tune output folder": (["tune", "-o", "F/none/tuned.json"], "does not exist"),
@@ -268,3 +268,31 @@ def test_importing_changes_no_global_setting_and_min_time_says_how_to_get_float6
     env = {**os.environ, "MPLBACKEND": "svg"}
     done = subprocess.run([sys.executable, "-c", IMPORT_CHECK], capture_output=True, text=True, env=env, timeout=300)
     assert done.returncode == 0 and done.stdout.strip() == "ok", done.stderr[-2000:]
+
+
+@pytest.mark.parametrize("name", ["empty.mat", "member.npz", "rdmp_zero.npz", "count.npz"])
+def test_more_bad_files_are_one_line(files, tmp_path, capsys, insertion_demo, name):
+    from gdmp_jax import primitives as P
+
+    if name == "empty.mat":
+        (tmp_path / name).write_bytes(b"")
+        args = ["sample", tmp_path / name, "--delta", "0.006", "-o", tmp_path / "o.csv"]
+    elif name == "member.npz":
+        import zipfile
+
+        with zipfile.ZipFile(tmp_path / name, "w") as archive:
+            archive.writestr("format", "2")
+        args = ["reproduce", tmp_path / name, "-o", tmp_path / "o.csv"]
+    elif name == "rdmp_zero.npz":
+        params = P.get("rdmp").fit(insertion_demo.t, insertion_demo.y)
+        save_primitive(tmp_path / "good.npz", "rdmp", params)
+        tampered(tmp_path / "good.npz", tmp_path / name, params__duration=lambda d: d * 0)
+        args = ["reproduce", tmp_path / name, "--duration", "2", "-o", tmp_path / "o.csv"]
+    else:
+        tampered(files / "model.npz", tmp_path / name, params__samples__count=lambda c: np.array([c, c]))
+        args = ["reproduce", tmp_path / name, "-o", tmp_path / "o.csv"]
+    code, _, err = run(args, capsys)
+    assert_one_line_error(code, err, "")
+    for flag in (["--settle", "inf"], ["--duration", "inf"], ["--settle", "-1"]):
+        code, _, err = run(["reproduce", files / "model.npz", *flag, "-o", tmp_path / "o.csv"], capsys)
+        assert_one_line_error(code, err, "")

@@ -181,3 +181,15 @@ def test_against_movement_primitives_cartesian_dmp(oriented):
     n = min(len(y_peer), len(y))
     error_peer = np.degrees(np.asarray(quat.angle_between(y_peer[:n, 3:], y[:n, 3:])))
     assert error_ours.max() < 1.0 and error_peer.max() < 1.0, (error_ours.max(), error_peer.max())
+
+
+def test_its_own_goal_reproduces_a_turn_past_half_a_turn():
+    """A demonstration that turns 4 rad: the shorter arc to its goal is the other way round, and
+    adapting to the demonstrated goal must keep the demonstrated direction of turning."""
+    demo = with_orientation(make_demo("insertion", tremor=0.0), turn=(0.0, 0.0, 4.0))
+    model = fit_model(demo.t, demo.y, 0.006)
+    s = np.linspace(0.0, float(model.path.s_f), 50)
+    goal = evaluate_orientation(model.orientation, model.path.s_f[None])[0][0]
+    same = adapt(model.orientation, goal=goal)
+    np.testing.assert_allclose(quat.angle_between(evaluate_orientation(same, s)[0],
+                                                  evaluate_orientation(model.orientation, s)[0]), 0.0, atol=1e-6)

@@ -152,6 +152,9 @@ def own_clock(primitive: Primitive, params, task: Task | None = None, *, dt: flo
     """
     if backwards and not primitive.reversible:
         raise ValueError(f"{primitive.name} cannot be reversed: its phase is a canonical system that only decays")
+    if duration is not None:
+        _validation.positive("duration", duration)
+    _validation.positive("settle", settle, allow_zero=True)
     task = primitive.demonstrated(params) if task is None else task
     law, n_points = primitive.clock(params, task, dt, duration, settle)
     check_resolved(primitive.reference(params, law.phase(law.init()), task), dt)
