@@ -167,7 +167,11 @@ def _plan(model, args):
     lim = limits(sdot=option(args.sdot_max), sddot=option(args.sddot_max), sdddot=option(args.sdddot_max),
                  task_v=option(args.task_vmax), task_a=option(args.task_amax),
                  joint_v=QDOT_MAX if joint_limits else np.inf, joint_a=QDDOT_MAX if joint_limits else np.inf)
-    return min_time_phase(model.path, lim, joint_path=model.joints if joint_limits else None, n_cells=args.n_cells)
+    angular_v = getattr(args, "angular_vmax", None)
+    if angular_v is not None and model.orientation is None:
+        raise ValueError("--angular-vmax needs a model with an orientation: fit a demonstration with qw, qx, qy, qz")
+    return min_time_phase(model.path, lim, joint_path=model.joints if joint_limits else None, n_cells=args.n_cells,
+                          orientation=model.orientation, angular_v=option(angular_v))
 
 
 def _plan_json(result) -> dict:
@@ -434,6 +438,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--task-vmax", type=float, metavar="V", help="task-space speed limit ||eta y*' sdot|| [m/s]")
     p.add_argument("--task-amax", type=float, metavar="A", help="task-space acceleration limit [m/s^2]")
     p.add_argument("--panda-joint-limits", action="store_true", help="the Panda joint velocity and acceleration limits")
+    p.add_argument("--angular-vmax", type=float, metavar="W",
+                   help="limit on the norm of the angular velocity [rad/s] (a model with an orientation)")
     p.add_argument("--n-cells", type=int, default=512, help="spline cells in time (a multiple of 16, default 512)")
     p.add_argument("--figures", metavar="DIR", help="also write phase.png and ratios.png to DIR")
     p.add_argument("-o", "--output", required=True, help="output CSV: t,s,sdot,sddot,sdddot")

@@ -450,7 +450,7 @@ def _solve_in_chunks(problem, batch_shape, lanes: int, shared, **static):
 def min_time_phase(path: GeometricPath, lim: Limits, eta=None, joint_path: GeometricPath | None = None,
                    n_cells: int = 512, oversample: int = 2, degree: int | None = None,
                    schedule: Schedule = Schedule(), lanes: int | None = None, method: str = "auto",
-                   n_intervals: int = 2000) -> MinTimePhase:
+                   n_intervals: int = 2000, orientation=None, angular_v: float = np.inf) -> MinTimePhase:
     """Minimum-time rest-to-rest phase along ``path`` under the limits (eq. 23-26).
 
     ``method="exact"`` solves the second-order problem (no jerk limit) exactly by reachability
@@ -477,6 +477,10 @@ def min_time_phase(path: GeometricPath, lim: Limits, eta=None, joint_path: Geome
     degree : 1 (piecewise-constant ``sddot``) or 2 (continuous ``sddot``, bounded jerk);
         default 2 when a jerk limit is finite, else 1. Pass it explicitly under ``jit``.
     schedule : Schedule of the optimiser.
+    orientation, angular_v : an OrientationPath ``R*(s)`` (:mod:`gdmp_jax.orientation`) over
+        the same ``s`` and a limit [rad/s] on the norm of its angular velocity,
+        ``||omega*(s)|| sdot <= angular_v`` (linear in ``sdot^2``, like the task speed of (25));
+        the exact method only, unbatched. It is enforced at the grid points.
     lanes : problems solved side by side in one vmapped call; further chunks of ``lanes``
         follow one after another. A vmapped batch takes the parallel line search by default
         (``schedule.linesearch``), which costs a value per trial step (four by default) and a
@@ -516,6 +520,11 @@ def min_time_phase(path: GeometricPath, lim: Limits, eta=None, joint_path: Geome
     if method == "exact" and degree == 2:
         raise ValueError("method='exact' takes no jerk limit (sdddot): use method='gradient' or 'auto'")
     exact = method == "exact" or (method == "auto" and degree == 1)
+    angular = orientation is not None and np.isfinite(angular_v)
+    if angular and (not exact or batch_shape):
+        raise ValueError("an angular-velocity limit needs the exact method (no jerk limit) and one problem (no batch)")
+    if angular:
+        _validation.positive("angular_v", angular_v)
     if exact and (int(n_intervals) != n_intervals or n_intervals < 2):
         raise ValueError(f"n_intervals must be an integer >= 2, got {n_intervals}")
     if degree not in (1, 2):
@@ -551,7 +560,8 @@ def min_time_phase(path: GeometricPath, lim: Limits, eta=None, joint_path: Geome
         if concrete:
             _check_grid(path, joint_path, int(n_intervals))
         out = _exact(path, eta, joint_path, lim, batch_dims=len(batch_shape), shared=shared, active=static["active"],
-                     n_intervals=int(n_intervals), n_samples=n_cells * oversample + 1)
+                     n_intervals=int(n_intervals), n_samples=n_cells * oversample + 1,
+                     x_cap=_angular_cap(orientation, angular_v) if angular else None)
         if concrete and not np.all(np.asarray(out.T_f) < 1e100):
             raise ValueError("the limits admit no motion along the path (the controllable sets shrink to rest): "
                              "check that every limit is consistent with standing still and moving")
@@ -585,13 +595,24 @@ def _check_grid(path: GeometricPath, joint_path, n_intervals: int) -> None:
                              f"{turn:.2f} of its norm between grid points (at most {GRID_TURN_MAX}); use n_intervals >= {needed}")
 
 
-@functools.partial(jax.jit, static_argnames=("batch_dims", "shared", "active", "n_intervals", "n_samples"))
-def _exact(path, eta, joint_path, lim, batch_dims, shared, active, n_intervals, n_samples) -> MinTimePhase:
+def _angular_cap(orientation, angular_v):
+    """``s -> angular_v^2 / ||omega*(s)||^2``, the angular-velocity limit as a bound on ``sdot^2``."""
+    from gdmp_jax.orientation import evaluate_orientation
+
+    def cap(s):
+        omega2 = jnp.sum(evaluate_orientation(orientation, s)[1] ** 2, axis=-1)
+        return jnp.where(omega2 > 1e-20, angular_v**2 / jnp.maximum(omega2, 1e-20), jnp.inf)
+
+    return cap
+
+
+@functools.partial(jax.jit, static_argnames=("batch_dims", "shared", "active", "n_intervals", "n_samples", "x_cap"))
+def _exact(path, eta, joint_path, lim, batch_dims, shared, active, n_intervals, n_samples, x_cap=None) -> MinTimePhase:
     """:func:`gdmp_jax.topp.topp` over the batch (one ``vmap``), sampled uniformly in time."""
     from gdmp_jax.topp import sample_uniform, topp
 
     def single(path_, eta_, joint_path_, lim_):
-        solution = topp(path_, lim_, eta_, joint_path_, n_intervals, active)
+        solution = topp(path_, lim_, eta_, joint_path_, n_intervals, active, x_cap=x_cap)
         t, s, sdot, sddot = sample_uniform(solution, n_samples)
         sdddot = jnp.zeros_like(sddot)
         ratios = derivative_ratios(s, sdot, sddot, sdddot, path_, lim_, eta_, joint_path_)

@@ -260,7 +260,7 @@ def _controllable(bounds_i: _Bounds, K_next, delta):
 
 def topp(path: GeometricPath, lim, eta=None, joint_path: GeometricPath | None = None, n_intervals: int = 2000,
          active: tuple[str, ...] = ("sdot", "sddot", "task_v", "task_a", "joint_v", "joint_a"),
-         unroll: int = 8) -> ToppSolution:
+         unroll: int = 8, x_cap=None) -> ToppSolution:
     """The exact minimum-time phase under second-order limits (see the module docstring).
 
     Parameters
@@ -272,6 +272,9 @@ def topp(path: GeometricPath, lim, eta=None, joint_path: GeometricPath | None = 
     n_intervals : grid intervals N. active : the constraint groups to include (static; groups
         with infinite limits should be left out, as :func:`gdmp_jax.min_time.min_time_phase` does).
     unroll : unrolling of the two scans (speed only).
+    x_cap : optional ``s (n,) -> (n,)`` further upper bounds on ``x = sdot^2`` at the grid
+        points, for a velocity limit the groups above do not cover, e.g. the angular velocity
+        ``||omega*(s)|| sdot <= w`` of an orientation path: ``w^2 / ||omega*(s)||^2``.
 
     Returns
     -------
@@ -283,6 +286,8 @@ def topp(path: GeometricPath, lim, eta=None, joint_path: GeometricPath | None = 
     s = jnp.linspace(0.0, 1.0, n_intervals + 1, dtype=dtype) * s_f
     eta = jnp.ones(path.weights.shape[-1], dtype) if eta is None else jnp.asarray(eta, dtype)
     stages = _stage_bounds(s, path, eta, joint_path, lim, active, delta)
+    if x_cap is not None:
+        stages = stages._replace(X=jnp.minimum(stages.X, x_cap(s[:-1])))
 
     def backward(K_next, b_i):
         K = _controllable(b_i, K_next, delta)

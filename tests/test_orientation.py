@@ -193,3 +193,26 @@ def test_its_own_goal_reproduces_a_turn_past_half_a_turn():
     same = adapt(model.orientation, goal=goal)
     np.testing.assert_allclose(quat.angle_between(evaluate_orientation(same, s)[0],
                                                   evaluate_orientation(model.orientation, s)[0]), 0.0, atol=1e-6)
+
+
+def test_the_min_time_phase_takes_an_angular_velocity_limit(oriented, tmp_path, capsys):
+    from gdmp_jax.cli import main
+    from gdmp_jax.min_time import limits, min_time_phase
+
+    _, model, _ = oriented
+    lim = limits(sdot=0.5, sddot=2.0)
+    free = min_time_phase(model.path, lim)
+    limited = min_time_phase(model.path, lim, orientation=model.orientation, angular_v=0.5)
+    omega = np.linalg.norm(evaluate_orientation(model.orientation, limited.s)[1], axis=1) * np.asarray(limited.sdot)
+    # enforced at the 2,000 grid points; between them the excess is second order (measured 2e-6)
+    assert omega.max() <= 0.5 * (1 + 1e-4) and omega.max() >= 0.5 * 0.999
+    assert float(limited.T_f) > float(free.T_f)
+    with pytest.raises(ValueError, match="exact method"):
+        min_time_phase(model.path, limits(sdot=0.5, sddot=2.0, sdddot=50.0), orientation=model.orientation, angular_v=0.5)
+    save_model(tmp_path / "m.npz", model)
+    args = ["plan", str(tmp_path / "m.npz"), "--sdot-max", "0.5", "--sddot-max", "2", "--angular-vmax", "0.5",
+            "-o", str(tmp_path / "p.csv"), "--json"]
+    assert main(args) == 0
+    import json
+
+    assert abs(json.loads(capsys.readouterr().out)["T_f"] - float(limited.T_f)) < 1e-3
