@@ -308,6 +308,11 @@ def _task_path(model_file):
 MAX_LOOPS = 10_000_000
 
 
+def _check_stop_at(value: float) -> None:
+    if not 0 <= value <= 1:
+        raise ValueError(f"--stop-at must lie in [0, 1] (a fraction of s_f), got {value:g}")
+
+
 def _axis_count(name: str, values) -> int:
     """The number of values of ``LO HI N`` (N) or of a single value (1); ``ValueError`` otherwise."""
     if len(values) == 1:
@@ -329,8 +334,7 @@ def _cmd_sweep(args) -> dict:
     from gdmp_jax.sweep import margin_map, sweep_loops, write_csv
 
     os.makedirs(args.out, exist_ok=True)
-    if not 0 <= args.stop_at <= 1:
-        raise ValueError(f"--stop-at must lie in [0, 1] (a fraction of s_f), got {args.stop_at:g}")
+    _check_stop_at(args.stop_at)
     path = _task_path(args.model)
     axes = {"m": args.m, "b": args.b, "t0": args.t0, "kh": args.kh, "bh": args.bh}
     loops = np.prod([_axis_count(name, values) for name, values in axes.items()], dtype=float)
@@ -367,8 +371,7 @@ def _cmd_tune(args) -> dict:
     from gdmp_jax.tuning import Weights, humans_by_delays, tune_admittance
 
     path = _task_path(args.model)
-    if not 0 <= args.stop_at <= 1:
-        raise ValueError(f"--stop-at must lie in [0, 1] (a fraction of s_f), got {args.stop_at:g}")
+    _check_stop_at(args.stop_at)
     if args.steps < 1:
         raise ValueError(f"--steps must be >= 1, got {args.steps}")
     if len(args.kh) != len(args.bh):
