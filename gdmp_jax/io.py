@@ -112,6 +112,16 @@ def _numeric(value, what: str) -> np.ndarray:
         raise ValueError(f"{what} is not a numeric matrix (a struct, cell or string?)") from None
 
 
+def _reason(exc: ValueError) -> str:
+    """NumPy's refusal of pickled data, said without suggesting ``allow_pickle``; else the message."""
+    return "it holds pickled Python objects, which are never loaded" if "pickle" in str(exc) else str(exc)
+
+
+def _require_file(name: str) -> None:
+    if not os.path.isfile(name):
+        raise ValueError(f"cannot read {name}: {'it is a folder' if os.path.isdir(name) else 'no such file'}")
+
+
 def _load_npz(name: str) -> dict:
     """The arrays of an ``.npz`` archive; pickled objects are never loaded."""
     try:
@@ -122,8 +132,7 @@ def _load_npz(name: str) -> dict:
     except (OSError, EOFError, zipfile.BadZipFile, KeyError) as exc:
         raise ValueError(f"cannot read {name}: {exc or type(exc).__name__}") from None
     except ValueError as exc:
-        reason = "it holds pickled Python objects, which are never loaded" if "pickle" in str(exc) else str(exc)
-        raise ValueError(f"cannot read {name}: {reason}") from None
+        raise ValueError(f"cannot read {name}: {_reason(exc)}") from None
     stray = [k for k, v in arrays.items() if not isinstance(v, np.ndarray)]
     if stray:
         raise ValueError(f"cannot read {name}: the member {stray[0]!r} is not a NumPy array")
@@ -146,8 +155,7 @@ def load_demo(filename: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
     ext = os.path.splitext(name)[1].lower()
     if ext not in (".csv", ".npy", ".mat"):
         raise ValueError(f"cannot read {name}: unknown extension {ext!r} (use .csv, .npy or .mat)")
-    if not os.path.isfile(name):
-        raise ValueError(f"cannot read {name}: {'it is a folder' if os.path.isdir(name) else 'no such file'}")
+    _require_file(name)
     try:
         if ext == ".csv":
             table = _read_csv(name)
@@ -170,8 +178,7 @@ def load_demo(filename: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
             else:
                 raise ValueError(f"expected variables 't' and 'y' or a single matrix, found {sorted(data)}")
     except ValueError as exc:
-        reason = "it holds pickled Python objects, which are never loaded" if "pickle" in str(exc) else str(exc)
-        raise ValueError(f"cannot read {name}: {reason}") from None
+        raise ValueError(f"cannot read {name}: {_reason(exc)}") from None
     except (OSError, EOFError, UnicodeDecodeError, NotImplementedError) as exc:
         raise ValueError(f"cannot read {name}: {exc}") from None
     return _split_columns(name, table)
@@ -326,8 +333,7 @@ def load_primitive(filename: str | os.PathLike):
     from gdmp_jax.primitives import get
 
     name = os.fspath(filename)
-    if not os.path.isfile(name):
-        raise ValueError(f"cannot read {name}: {'it is a folder' if os.path.isdir(name) else 'no such file'}")
+    _require_file(name)
     arrays = _load_npz(name)
     try:
         if "format" not in arrays or arrays["format"].dtype.kind not in "iu" or arrays["format"].ndim:
