@@ -143,9 +143,14 @@ class PandaRobot:
     dt : control step [s]; the MuJoCo model steps once per control step at this timestep.
     q0 : (7,) initial joints whose TCP is the loop's initial ``y`` (see :func:`inverse_kinematics`).
     gain : differential-IK gain per step (1 = move the target fully onto ``y`` each step).
+    orientation : optional ``(positions (n, 3), rotations (n, 3, 3))``, an orientation field
+        along the task: the hand then also turns to the rotation of the table point nearest its
+        command (the 6-D differential IK; e.g. ``R*(s)`` at the points ``y*(s)`` of a fine grid),
+        instead of leaving its orientation to the null-space pull toward the home pose.
+    orientation_weight : weight [m/rad] of the orientation error against the position error.
     """
 
-    def __init__(self, dt: float, q0, gain: float = 1.0):
+    def __init__(self, dt: float, q0, gain: float = 1.0, orientation=None, orientation_weight: float = 0.3):
         import mujoco
         from mujoco import mjx
 
@@ -157,6 +162,8 @@ class PandaRobot:
         self.hand = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "hand")
         self.q0 = jnp.asarray(q0)
         self.gain = gain
+        self.orientation = None if orientation is None else tuple(jnp.asarray(a) for a in orientation)
+        self.orientation_weight = orientation_weight
 
     def init(self, y0, params):
         data = self._mjx.make_data(self.model)
@@ -173,12 +180,26 @@ class PandaRobot:
         pos, jac = self._tcp(data)
         return pos, jac @ data.qvel
 
+    def _task_error(self, data, y, pos, jac):
+        """The task error and its Jacobian: position only, or position and orientation (6-D)."""
+        if self.orientation is None:
+            return y - pos, jac
+        positions, rotations = (a.astype(pos.dtype) for a in self.orientation)
+        wanted = rotations[jnp.argmin(jnp.sum((positions - y) ** 2, axis=-1))]
+        rotation = data.site_xmat[0].reshape(3, 3)
+        _, jacr = self._mjx.jac(self.model, data, pos, jnp.asarray(self.hand))
+        w = self.orientation_weight
+        return (jnp.concatenate([y - pos, w * _orientation_error(rotation, wanted)]),
+                jnp.concatenate([jac, w * jacr.T]))
+
     def step(self, data, params, y, ydot, force):
         q = data.qpos
         pos, jac = self._tcp(data)
-        dls = jac.T @ jnp.linalg.solve(jac @ jac.T + 1e-4 * jnp.eye(3, dtype=q.dtype), jnp.eye(3, dtype=q.dtype))
+        error, jac = self._task_error(data, y, pos, jac)
+        eye = jnp.eye(jac.shape[0], dtype=q.dtype)
+        dls = jac.T @ jnp.linalg.solve(jac @ jac.T + 1e-4 * eye, eye)
         null = jnp.eye(7, dtype=q.dtype) - dls @ jac
-        target = q + self.gain * dls @ (y - pos) + null @ (0.05 * (jnp.asarray(HOME, q.dtype) - q))
+        target = q + self.gain * dls @ error + null @ (0.05 * (jnp.asarray(HOME, q.dtype) - q))
         moment = jnp.cross(pos - data.xipos[self.hand], force)
         xfrc = data.xfrc_applied.at[self.hand].set(jnp.concatenate([force, moment]).astype(data.xfrc_applied.dtype))
         data = data.replace(ctrl=target.astype(data.ctrl.dtype), xfrc_applied=xfrc)
