@@ -16,7 +16,7 @@ from typing import Callable, NamedTuple
 import jax
 import jax.numpy as jnp
 
-__all__ = ["HermiteTable", "hermite_table", "interpolate"]
+__all__ = ["HermiteTable", "hermite_table", "hermite_weights", "interpolate"]
 
 
 class HermiteTable(NamedTuple):
@@ -41,15 +41,23 @@ def hermite_table(fn: Callable, s_f, n_knots: int = 1024) -> HermiteTable:
     return HermiteTable(values=values, slopes=slopes, s_f=jnp.asarray(s_f))
 
 
+def hermite_weights(n_knots: int, s_f, s):
+    """The interval ``j`` (int32) of ``s`` and the four cubic Hermite weights of its end values
+    and slopes, ``(j, w_0, w_0', w_1, w_1')``, elementwise over ``s`` (...,): the interpolant is
+    ``w_0 f_j + w_0' f'_j + w_1 f_(j+1) + w_1' f'_(j+1)``. Shared by :func:`interpolate` and the
+    fused closed-loop kernel (:mod:`gdmp_jax.fused_loop`), which gathers the rows itself."""
+    h = s_f / n_knots
+    x = s / h
+    j = jnp.clip(jnp.floor(x), 0, n_knots - 1).astype(jnp.int32)
+    u = x - j
+    return j, (1 + 2 * u) * (1 - u) ** 2, u * (1 - u) ** 2 * h, u**2 * (3 - 2 * u), u**2 * (u - 1) * h
+
+
 def interpolate(table: HermiteTable, s) -> jax.Array:
     """The tabulated functions at ``s`` (...,) by cubic Hermite interpolation: (..., C).
 
     Outside ``[0, s_f]`` the end intervals' cubics extrapolate. Differentiable in ``s``.
     """
-    n_knots = table.values.shape[-2] - 1
-    h = table.s_f / n_knots
-    x = jnp.asarray(s) / h
-    j = jnp.clip(jnp.floor(x), 0, n_knots - 1).astype(jnp.int32)
-    u = (x - j)[..., None]
-    return ((1 + 2 * u) * (1 - u) ** 2 * table.values[j] + u * (1 - u) ** 2 * h * table.slopes[j]
-            + u**2 * (3 - 2 * u) * table.values[j + 1] + u**2 * (u - 1) * h * table.slopes[j + 1])
+    j, w0, w0s, w1, w1s = hermite_weights(table.values.shape[-2] - 1, table.s_f, jnp.asarray(s))
+    w0, w0s, w1, w1s = (w[..., None] for w in (w0, w0s, w1, w1s))
+    return w0 * table.values[j] + w0s * table.slopes[j] + w1 * table.values[j + 1] + w1s * table.slopes[j + 1]

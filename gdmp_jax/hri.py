@@ -333,20 +333,85 @@ def _wander_phases(human: Human, dtype):
     return jax.random.uniform(jax.random.fold_in(jax.random.key(human.seed), 1), (2, 3), maxval=2 * jnp.pi, dtype=dtype)
 
 
-def _wander(human: Human, phases, t, dtype):
-    """The intention's drift off the task and its rate: per axis, two sinusoids (0.3 and 0.7 Hz)
-    of seeded phases, peak ``wander`` [m]."""
-    omega = 2 * jnp.pi * jnp.array([0.3, 0.7], dtype=dtype)[:, None]
-    wave = jnp.sum(jnp.sin(omega * t + phases), axis=0) / 2.0
-    rate = jnp.sum(omega * jnp.cos(omega * t + phases), axis=0) / 2.0
-    return human.wander * wave, human.wander * rate
+#: Frequencies [Hz] of the tremor's three sinusoids and of the wander's two, per axis.
+TREMOR_HZ = (8.0, 10.0, 12.0)
+WANDER_HZ = (0.3, 0.7)
 
 
-def _tremor_force(human: Human, phases, t):
-    """Sum of three sinusoids per axis (8, 10, 12 Hz) with seeded phases, peak ``tremor``."""
-    freqs = jnp.array([8.0, 10.0, 12.0], dtype=t.dtype)
-    wave = jnp.sum(jnp.sin(2 * jnp.pi * freqs[:, None] * t + phases), axis=0) / 3.0
-    return human.tremor * wave
+def wander_wave(phases, t):
+    """The wander's shape and its rate at ``t``: per axis, the mean of two sinusoids of
+    :data:`WANDER_HZ` with seeded ``phases`` (one row per frequency, (2, ...)); scale by the
+    peak ``wander`` [m]. Elementwise over the rows' shape (the fused kernel calls it per axis)."""
+    omega = [2 * np.pi * f for f in WANDER_HZ]
+    wave = sum(jnp.sin(w * t + p) for w, p in zip(omega, phases)) / 2.0
+    rate = sum(w * jnp.cos(w * t + p) for w, p in zip(omega, phases)) / 2.0
+    return wave, rate
+
+
+def tremor_wave(phases, t):
+    """The tremor's shape at ``t``: per axis, the mean of three sinusoids of :data:`TREMOR_HZ`
+    with seeded ``phases`` (one row per frequency, (3, ...)); scale by the peak ``tremor`` [N]."""
+    return sum(jnp.sin(2 * np.pi * f * t + p) for f, p in zip(TREMOR_HZ, phases)) / 3.0
+
+
+def intention_phase(task: TaskParams, s_f, t):
+    """Where a moving intention is along the path at ``t``, ``s_h``, and its rate ``s_h'``
+    (elementwise over the task's fields): from ``s_start`` at ``speed`` to ``s_stop`` (clipped to
+    ``[0, s_f]``), or back to 0 from ``s_turn``."""
+    s_end = jnp.clip(task.s_stop, 0.0, s_f)
+    speed = jnp.where(task.speed > 0, task.speed, 1.0)
+    turns = task.s_turn < s_end
+    turn = jnp.minimum(task.s_turn, s_end)
+    t_turn = jnp.maximum(turn - task.s_start, 0.0) / speed
+    back = turns & (t >= t_turn)
+    s_h = jnp.where(back, jnp.maximum(turn - speed * (t - t_turn), 0.0), jnp.minimum(task.s_start + speed * t, s_end))
+    rate = jnp.where(back, jnp.where(s_h > 0, -speed, 0.0), jnp.where(s_h < s_end, speed, 0.0))
+    return s_h, rate
+
+
+class StepCounts(NamedTuple):
+    """What :class:`LoopConfig` implies for the scan: ``n_steps``, the first step of the tail
+    (the last quarter, ``sdot_tail_rms``) and the per-step gain of the ``sdot`` average."""
+
+    n_steps: int
+    tail_from: int
+    smoothing: float
+
+
+def step_counts(config: LoopConfig) -> StepCounts:
+    n_steps = int(round(config.duration / config.dt))
+    return StepCounts(n_steps, n_steps - n_steps // 4, float(-np.expm1(-config.dt / (0.5 * config.window))))
+
+
+def finish_metrics(sums: _Sums, s_final, config: LoopConfig, trajectory=None) -> LoopMetrics:
+    """The metrics of a loop from its running sums at the end (shared by :func:`simulate` and
+    the fused kernel, :mod:`gdmp_jax.fused_loop`; elementwise over a batch)."""
+    n_steps, tail_from, _ = step_counts(config)
+    n = jnp.asarray(n_steps, sums.cos2.dtype)
+    m = sums
+    metrics = LoopMetrics(
+        cos_theta_rms=jnp.sqrt(m.cos2 / jnp.maximum(m.cos_n, 1.0)),
+        sdot_rmsd=jnp.sqrt(m.rmsd2 / n),
+        effort=m.effort / n,
+        effort_lateral=m.lateral / n,
+        tracking_error=m.track / n,
+        path_error_max=m.path_err,
+        power_mean=m.power / n,
+        completion_time=m.done,
+        progress_lag=m.lag * jnp.asarray(config.dt, n.dtype),
+        sdot_tail_rms=jnp.sqrt(m.tail2 / (n_steps - tail_from)),
+        sdot_peak=m.peak,
+        passivity_residual=m.residual,
+        goal_time=m.goal,
+        s_final=s_final,
+        finite=m.finite,
+        trajectory=trajectory,
+    )
+    finite = m.finite
+    for name in LoopMetrics._fields:
+        if name not in ("finite", "trajectory"):
+            finite = finite & jnp.isfinite(getattr(metrics, name))
+    return metrics._replace(finite=finite)
 
 
 def simulate(
@@ -394,9 +459,7 @@ def simulate(
     eta = scaling(path, start, goal)
     adm, human, task = params.admittance, params.human, params.task
     dt = jnp.asarray(config.dt, dtype)
-    n_steps = int(round(config.duration / config.dt))
-    smoothing = float(-np.expm1(-config.dt / (0.5 * config.window)))  # EMA gain per step
-    tail_from = n_steps - n_steps // 4
+    n_steps, tail_from, smoothing = step_counts(config)
     s_f = path.s_f
     robot = CommandPath(robot, config.max_delay, config.dt)
 
@@ -425,18 +488,12 @@ def simulate(
 
     def intention(t):
         """The intention moves along the scaled path to ``s_stop`` (or turns back at ``s_turn``)."""
-        s_end = jnp.clip(task.s_stop, 0.0, s_f)
-        speed = jnp.where(task.speed > 0, task.speed, 1.0)
-        turns = task.s_turn < s_end
-        turn = jnp.minimum(task.s_turn, s_end)
-        t_turn = jnp.maximum(turn - task.s_start, 0.0) / speed
-        back = turns & (t >= t_turn)
-        s_h = jnp.where(back, jnp.maximum(turn - speed * (t - t_turn), 0.0), jnp.minimum(task.s_start + speed * t, s_end))
-        rate = jnp.where(back, jnp.where(s_h > 0, -speed, 0.0), jnp.where(s_h < s_end, speed, 0.0))
+        s_h, rate = intention_phase(task, s_f, t)
         point, slope = scaled(s_h, 1)
         moving = task.speed > 0
-        drift, drift_rate = _wander(human, wander_phases, t, dtype)
-        return jnp.where(moving, point, task.target) + drift, jnp.where(moving, slope * rate, 0.0) + drift_rate
+        drift, drift_rate = wander_wave(wander_phases, t)
+        return (jnp.where(moving, point, task.target) + human.wander * drift,
+                jnp.where(moving, slope * rate, 0.0) + human.wander * drift_rate)
 
     def storage(ref: Reference, xdot, y, ydot):
         """Eq. (32): ``1/2 e'^T e' + 1/2 e^T K e + 1/2 m xdot^2`` for ``e = y - y_ref``."""
@@ -461,7 +518,7 @@ def simulate(
         # loop reads its hand in the loop's dtype, so a float32 loop stays float32
         y_m, ydot_m = (jnp.asarray(v, dtype) for v in robot.output(c.robot, params))
         x_h, xdot_h = intention(t)
-        force = human.k_h * (x_h - y_m) + human.b_h * (xdot_h - ydot_m) + _tremor_force(human, phases, t)
+        force = human.k_h * (x_h - y_m) + human.b_h * (xdot_h - ydot_m) + human.tremor * tremor_wave(phases, t)
         phase = law.phase(c.law)
         ref = reference(phase)  # the reference at the current phase (evaluated once per step)
         xdot = phase.xdot
@@ -510,25 +567,4 @@ def simulate(
         return carry, record
 
     final, trajectory = jax.lax.scan(jax.checkpoint(step) if remat else step, init, jnp.arange(n_steps))
-    m = final.sums
-    n = jnp.asarray(n_steps, dtype)
-    metrics = LoopMetrics(
-        cos_theta_rms=jnp.sqrt(m.cos2 / jnp.maximum(m.cos_n, 1.0)),
-        sdot_rmsd=jnp.sqrt(m.rmsd2 / n),
-        effort=m.effort / n,
-        effort_lateral=m.lateral / n,
-        tracking_error=m.track / n,
-        path_error_max=m.path_err,
-        power_mean=m.power / n,
-        completion_time=m.done,
-        progress_lag=m.lag * dt,
-        sdot_tail_rms=jnp.sqrt(m.tail2 / (n_steps - tail_from)),
-        sdot_peak=m.peak,
-        passivity_residual=m.residual,
-        goal_time=m.goal,
-        s_final=law.phase(final.law).x,
-        finite=m.finite,
-        trajectory=trajectory,
-    )
-    values = [getattr(metrics, name) for name in LoopMetrics._fields if name not in ("finite", "trajectory")]
-    return metrics._replace(finite=m.finite & jnp.all(jnp.isfinite(jnp.stack(values))))
+    return finish_metrics(final.sums, law.phase(final.law).x, config, trajectory)

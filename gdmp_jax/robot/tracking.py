@@ -19,7 +19,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-__all__ = ["IdealRobot", "CommandState", "CommandPath"]
+__all__ = ["IdealRobot", "CommandState", "CommandPath", "delay_steps", "low_pass"]
 
 
 class IdealRobot:
@@ -33,6 +33,21 @@ class IdealRobot:
 
     def step(self, state, params, y, ydot, force):
         return y, ydot
+
+
+def delay_steps(t0, dt: float):
+    """The delay ``t0`` [s] in whole steps of ``dt`` (int32)."""
+    return jnp.round(t0 / dt).astype(jnp.int32)
+
+
+def low_pass(y_c, delayed_y, delayed_v, tau, dt: float):
+    """One step of the first-order command filter of time constant ``tau`` (exact
+    discretisation; ``tau = 0``: none), elementwise: the new filtered command ``y_c`` and its
+    velocity (the filter's finite difference, or the delayed velocity without a filter)."""
+    has_filter = tau > 0
+    gain = jnp.where(has_filter, -jnp.expm1(-dt / jnp.where(has_filter, tau, 1.0)), 1.0)
+    new_y_c = y_c + gain * (delayed_y - y_c)
+    return new_y_c, jnp.where(has_filter, (new_y_c - y_c) / dt, delayed_v)
 
 
 class CommandState(NamedTuple):
@@ -79,12 +94,8 @@ class CommandPath:
         index = (state.index + 1) % self.capacity
         buf_y = state.y.at[index].set(y)
         buf_v = state.v.at[index].set(ydot)
-        lag = jnp.round(params.robot.t0 / self.dt).astype(jnp.int32)
+        lag = delay_steps(params.robot.t0, self.dt)
         delayed_y, delayed_v = buf_y[(index - lag) % self.capacity], buf_v[(index - lag) % self.capacity]
-        tau = params.robot.tau
-        has_filter = tau > 0
-        gain = jnp.where(has_filter, -jnp.expm1(-self.dt / jnp.where(has_filter, tau, 1.0)), 1.0)
-        y_c = state.y_c + gain * (delayed_y - state.y_c)
-        v_c = jnp.where(has_filter, (y_c - state.y_c) / self.dt, delayed_v)
+        y_c, v_c = low_pass(state.y_c, delayed_y, delayed_v, params.robot.tau, self.dt)
         inner = self.robot.step(state.inner, params, y_c, v_c, force)
         return CommandState(y=buf_y, v=buf_v, index=index, y_c=y_c, v_c=v_c, inner=inner)
