@@ -103,7 +103,7 @@ def _loop_kernel(c_ref, p_ref, tab_ref, out_ref, buf_ref, *, config: LoopConfig,
             buf_ref[(3 + a) * capacity + r, cols] = zero
         return carry
 
-    jax.lax.fori_loop(0, capacity, fill, 0)
+    jax.lax.fori_loop(jnp.int32(0), jnp.int32(capacity), fill, 0)
 
     def step(k, c):
         s, sdot, y, ydot, y_m, ydot_m, average, energy_in, sums = c
@@ -175,7 +175,7 @@ def _loop_kernel(c_ref, p_ref, tab_ref, out_ref, buf_ref, *, config: LoopConfig,
     sums0 = _Sums(*([zero] * 8), done=duration, lag=zero, tail2=zero, peak=zero, residual=zero, goal=duration,
                   finite=zero + 1.0)
     init = (s0, zero, y0, (zero,) * 3, y0, (zero,) * 3, zero, zero, sums0)
-    final = jax.lax.fori_loop(0, n_steps, step, init)
+    final = jax.lax.fori_loop(jnp.int32(0), jnp.int32(n_steps), step, init)
     for r, value in enumerate((*final[-1], final[0])):
         out_ref[r, cols] = value
 

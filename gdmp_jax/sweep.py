@@ -2,7 +2,8 @@
 
 :func:`sweep_loops` runs the Cartesian product of parameter values through
 :func:`gdmp_jax.hri.simulate`, ``vmap``-ed and split over all local devices
-(:func:`gdmp_jax.sharding.shard_batch`), in chunks so a progress bar can follow a long sweep.
+(:func:`gdmp_jax.sharding.shard_batch`), or on a GPU through the fused kernel of
+:mod:`gdmp_jax.fused_loop`, in chunks sized to the device's memory.
 Results come back as arrays shaped by the grid, in the order of the grid's keys.
 """
 
@@ -17,6 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from gdmp_jax._files import atomic_write
+from gdmp_jax.fused_loop import fused_available, simulate_fused
 from gdmp_jax.hri import LoopConfig, LoopMetrics, loop_params, simulate, validate_params
 from gdmp_jax.path import GeometricPath
 from gdmp_jax.sharding import shard_batch
@@ -68,21 +70,38 @@ def _flat_grid(grid: Mapping[str, object]):
 _RUNS: dict = {}
 
 
-def _batched_loops(path: GeometricPath, config: LoopConfig, robot):
-    """``params -> LoopMetrics`` vmapped over the loops of ``path``, one function object per
-    ``(path, config, robot)``, so that a sweep that repeats traces and compiles once.
+def _batched_loops(path: GeometricPath, config: LoopConfig, robot, engine: str):
+    """``params -> LoopMetrics`` over a batch of loops of ``path``, one function object per
+    ``(path, config, robot, engine)``, so that a sweep that repeats traces and compiles once.
 
-    The path stays a constant of the function (as an argument, XLA's GPU algebraic simplifier
-    fails on the float32 loop: docs/known-issues.md), so the cache holds the path it was built
-    for and checks identity; it keeps the last 16 functions."""
+    ``"scan"``: :func:`~gdmp_jax.hri.simulate` vmapped and sharded over the local devices. The
+    path stays a constant of the function (as an argument, XLA's GPU algebraic simplifier fails
+    on the float32 loop: docs/known-issues.md), so the cache holds the path it was built for and
+    checks identity; it keeps the last 16 functions. ``"fused"``:
+    :func:`~gdmp_jax.fused_loop.simulate_fused` (its own ``jit`` takes the path as an argument)."""
+    if engine == "fused":
+        return lambda part: simulate_fused(path, part, config)
     key = (id(path), config, id(robot))
     entry = _RUNS.get(key)
     if entry is None or entry[0] is not path or entry[1] is not robot:
-        run = jax.vmap(lambda p: simulate(path, p, config, robot=robot)._replace(trajectory=None))
-        entry = _RUNS[key] = (path, robot, run)
+        loops = jax.vmap(lambda p: simulate(path, p, config, robot=robot)._replace(trajectory=None))
+        entry = _RUNS[key] = (path, robot, lambda part: shard_batch(loops, part))
         while len(_RUNS) > 16:
             _RUNS.pop(next(iter(_RUNS)))
     return entry[2]
+
+
+def _engine(engine: str, robot, config: LoopConfig) -> str:
+    """The engine a sweep runs on: ``"auto"`` is the fused kernel on a GPU for the ideal robot
+    (it has no robot model and no trajectories), else the scan."""
+    if engine not in ("auto", "scan", "fused"):
+        raise ValueError(f"engine must be 'auto', 'scan' or 'fused', got {engine!r}")
+    if engine == "fused" and (robot is not None or config.record):
+        raise ValueError("engine='fused' runs the ideal robot without trajectories: use engine='scan' for a robot "
+                         "model or LoopConfig(record=True)")
+    if engine == "auto":
+        return "fused" if fused_available() and robot is None and not config.record else "scan"
+    return engine
 
 
 def _chunk_size(total: int, config: LoopConfig, robot=None) -> int:
@@ -107,6 +126,7 @@ def sweep_loops(
     robot=None,
     chunk: int | None = None,
     progress: bool = True,
+    engine: str = "auto",
 ) -> dict:
     """Closed-loop metrics over the Cartesian product of ``grid``.
 
@@ -118,9 +138,13 @@ def sweep_loops(
     config : LoopConfig (static).
     fixed : other :func:`~gdmp_jax.hri.loop_params` arguments shared by every loop (e.g. ``target``).
     robot : robot model for :func:`~gdmp_jax.hri.simulate` (default: ideal/delay/low-pass tracking).
-    chunk : loops per device call (memory stays O(chunk)); default the whole grid on a GPU/TPU
-        when it fits in a quarter of the memory of the local devices, 4,096 on the CPU.
-        progress : show a tqdm bar (one step per chunk).
+    chunk : loops per device call (device memory stays O(chunk)); default the whole grid on a
+        GPU/TPU when it fits in a quarter of the memory of the local devices, 4,096 on the CPU.
+        Each chunk's metrics are copied into the result while the next chunk runs.
+    progress : show a tqdm bar (one step per chunk).
+    engine : ``"scan"`` (:func:`~gdmp_jax.hri.simulate`, vmapped and sharded over the local
+        devices), ``"fused"`` (:func:`~gdmp_jax.fused_loop.simulate_fused`: one kernel, the
+        ideal robot only) or ``"auto"``: fused on a GPU when ``robot`` is None, else scan.
 
     Returns
     -------
@@ -134,19 +158,28 @@ def sweep_loops(
     chunk = _chunk_size(total, config, robot) if chunk is None else int(chunk)
     if chunk < 1:
         raise ValueError(f"chunk must be >= 1, got {chunk}")
-    run = _batched_loops(path, config, robot)
-    pieces = []
+    run = _batched_loops(path, config, robot, _engine(engine, robot, config))
+    out = {"axes": axes, **{name: np.empty(total, dtype=bool if name == "finite" else params.admittance.m.dtype)
+                            for name in METRIC_NAMES}}
     starts = range(0, total, chunk)
     if progress:
         from tqdm.auto import tqdm
 
         starts = tqdm(starts, total=len(starts), unit="chunk", desc=f"{total} loops")
+
+    def store(start, metrics):  # blocks on the chunk's results: the next chunk is already queued
+        for name in METRIC_NAMES:
+            out[name][start : start + chunk] = np.asarray(getattr(metrics, name))
+
+    pending = None
     for start in starts:
-        part = jax.tree.map(lambda x: x[start : start + chunk], params)
-        pieces.append(jax.tree.map(np.asarray, shard_batch(run, part)))
-    out = {"axes": axes}
+        metrics = run(jax.tree.map(lambda x: x[start : start + chunk], params))  # dispatched asynchronously
+        if pending is not None:
+            store(*pending)
+        pending = (start, metrics)
+    store(*pending)
     for name in METRIC_NAMES:
-        out[name] = np.concatenate([getattr(p, name) for p in pieces]).reshape(shape)
+        out[name] = out[name].reshape(shape)
     return out
 
 

@@ -124,12 +124,12 @@ def test_bad_input(path, kwargs, config, match):
 
 
 def test_wander_is_bounded_by_its_amplitude_and_its_rate_is_its_derivative(insertion_model):
-    from gdmp_jax.hri import _wander, _wander_phases
+    from gdmp_jax.hri import _wander_phases, wander_wave
 
     params = loop_params(insertion_model.path, wander=0.01, seed=3)
     phases = _wander_phases(params.human, jnp.float64)
     t = jnp.arange(0.0, 10.0, 1e-3)
-    drift, rate = jax.vmap(lambda tk: _wander(params.human, phases, tk, jnp.float64))(t)
+    drift, rate = (0.01 * v for v in jax.vmap(lambda tk: wander_wave(phases, tk))(t))
     # two unit-peak sinusoids averaged per axis: |drift| <= wander, and it comes near it
     assert np.max(np.abs(drift)) <= 0.01 + 1e-12 and np.max(np.abs(drift)) > 0.006
     np.testing.assert_allclose(np.gradient(np.asarray(drift), 1e-3, axis=0)[1:-1], rate[1:-1], atol=1e-7)
