@@ -195,8 +195,9 @@ def kernel_step_ops(path, config=LoopConfig(duration=1.0)) -> dict:
     from gdmp_jax.dmp import default_gains
 
     params = loop_params(path, m=np.ones(2))
-    jaxpr = jax.make_jaxpr(lambda p, q: fused_loop._run(p, q, default_gains(3), path.start, path.goal, config=config,
-                                                        block=2, num_warps=1, interpret=True))(path, params).jaxpr
+    constants, table = fused_loop._path_arrays(path, config, default_gains(3), path.start, path.goal)
+    jaxpr = jax.make_jaxpr(lambda c, t, q: fused_loop._run(c, t, q, config=config, block=2, num_warps=1,
+                                                           interpret=True))(constants, table, params).jaxpr
 
     def subjaxprs(eqn):
         for value in eqn.params.values():

@@ -31,7 +31,7 @@ import numpy as np
 from jax.experimental import pallas as pl
 
 from gdmp_jax.dmp import Gains, default_gains, scaled_path_table, scaling
-from gdmp_jax.hermite import hermite_weights, interpolate
+from gdmp_jax.hermite import HermiteTable, hermite_weights, interpolate
 from gdmp_jax.hri import (
     LoopConfig, LoopMetrics, LoopParams, TaskParams, _Sums, _tremor_phases, _wander_phases, finish_metrics,
     intention_phase, step_counts, tremor_wave, validate_params, wander_wave,
@@ -180,27 +180,33 @@ def _loop_kernel(c_ref, p_ref, tab_ref, out_ref, buf_ref, *, config: LoopConfig,
         out_ref[r, cols] = value
 
 
-def _inputs(path: GeometricPath, params: LoopParams, config: LoopConfig, gains: Gains, start, goal):
-    """The kernel's arguments: per-path constants (10,), per-loop inputs (len(_INPUTS), B) and
-    the path table (n_knots + 1, 18)."""
+def _path_arrays(path: GeometricPath, config: LoopConfig, gains: Gains, start, goal):
+    """Per-path constants (10,) and the path table (n_knots + 1, 18), evaluated op by op: under
+    ``jit`` with the path as an argument, XLA's GPU algebraic simplifier fails on the float32
+    path evaluation (docs/known-issues.md)."""
     dtype = path.weights.dtype
-    eta = scaling(path, start, goal)
-    table = scaled_path_table(path, eta, goal, config.path_knots)
+    table = scaled_path_table(path, scaling(path, start, goal), goal, config.path_knots)
     constants = jnp.concatenate([path.s_f[None], goal, gains.alpha, gains.alpha * gains.beta]).astype(dtype)
-    s0 = jnp.clip(params.task.s_start, 0.0, path.s_f)
-    y0 = interpolate(table, s0)[:, :3]
+    return constants, jnp.concatenate([table.values, table.slopes], 1)
+
+
+def _loop_inputs(params: LoopParams, table, s_f, config: LoopConfig):
+    """The per-loop inputs, rows of ``_INPUTS``: (len(_INPUTS), B)."""
+    dtype = table.dtype
+    s0 = jnp.clip(params.task.s_start, 0.0, s_f)
+    y0 = interpolate(HermiteTable(table[:, :3], table[:, _COLUMNS:_COLUMNS + 3], s_f), s0)
     tremor = jax.vmap(lambda h: _tremor_phases(h, dtype))(params.human).reshape(-1, 9)
     wander = jax.vmap(lambda h: _wander_phases(h, dtype))(params.human).reshape(-1, 6)
     adm, rob, hum, task = params
     rows = [adm.m, adm.b, hum.k_h, hum.b_h, hum.tremor, hum.wander, *task.target.T, task.speed, task.s_start,
             task.s_stop, task.s_turn, delay_steps(rob.t0, config.dt).astype(dtype), rob.tau, *y0.T, *tremor.T,
             *wander.T]
-    return constants, jnp.stack([jnp.asarray(r, dtype) for r in rows]), jnp.concatenate([table.values, table.slopes], 1)
+    return jnp.stack([jnp.asarray(r, dtype) for r in rows])
 
 
 @functools.partial(jax.jit, static_argnames=("config", "block", "num_warps", "interpret"))
-def _run(path, params, gains, start, goal, *, config: LoopConfig, block: int, num_warps: int, interpret: bool):
-    constants, inputs, table = _inputs(path, params, config, gains, start, goal)
+def _run(constants, table, params, *, config: LoopConfig, block: int, num_warps: int, interpret: bool):
+    inputs = _loop_inputs(params, table, constants[0], config)
     total = inputs.shape[1]
     padded = -(-total // block) * block
     inputs = jnp.concatenate([inputs, jnp.repeat(inputs[:, -1:], padded - total, axis=1)], axis=1)
@@ -266,5 +272,5 @@ def simulate_fused(
     start = path.start if start is None else jnp.asarray(start, dtype)
     goal = path.goal if goal is None else jnp.asarray(goal, dtype)
     interpret = not fused_available() if interpret is None else bool(interpret)
-    return _run(path, params, Gains(*(jnp.asarray(g, dtype) for g in gains)), start, goal, config=config, block=block,
-                num_warps=num_warps, interpret=interpret)
+    constants, table = _path_arrays(path, config, Gains(*(jnp.asarray(g, dtype) for g in gains)), start, goal)
+    return _run(constants, table, params, config=config, block=block, num_warps=num_warps, interpret=interpret)
