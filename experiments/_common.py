@@ -41,16 +41,17 @@ def machine() -> dict:
 def provenance() -> dict:
     """The git commit of the code (``-dirty`` with uncommitted changes) and the command that ran.
 
-    Where no git checkout is at hand (a copy of the tree on another machine) the commit is read
-    from ``GDMP_GIT_COMMIT``, else it is ``null``.
+    ``GDMP_GIT_COMMIT``, where set, names the commit (a copy of the tree on another machine, whose
+    own git state may be stale); else git is asked, and without a checkout it is ``null``.
     """
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
     def git(*args):
         return subprocess.run(["git", "-C", root, *args], capture_output=True, text=True, timeout=10, check=True).stdout
 
+    commit = os.environ.get("GDMP_GIT_COMMIT")
     try:
-        commit = git("rev-parse", "HEAD").strip() + ("-dirty" if git("status", "--porcelain", "--untracked-files=no").strip() else "")
+        commit = commit or git("rev-parse", "HEAD").strip() + ("-dirty" if git("status", "--porcelain", "--untracked-files=no").strip() else "")
     except (OSError, subprocess.SubprocessError):
         commit = os.environ.get("GDMP_GIT_COMMIT")
     return {"git_commit": commit, "command": " ".join(["python", *sys.argv])}

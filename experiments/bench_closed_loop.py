@@ -160,9 +160,11 @@ def fig12_times(path) -> dict:
     return times
 
 
-def fused_comparison(path, batch, steps, block, warps, repeat=2) -> dict:
+def fused_comparison(path, batch, steps, block, warps, reference_path=None, repeat=2) -> dict:
     """The fused kernel against the vmapped scan at the same batch and steps: both rates, their
-    ratio, the first-call times and the metrics' agreement."""
+    ratio, the first-call times and the metrics' agreement. With a float64 ``reference_path``
+    (``path`` being float32), both are also compared with the float64 scan of the same loops:
+    how far float32 itself takes each from the exact loop."""
     config = LoopConfig(duration=steps * 1e-3)
     params = random_params(path, batch)
     scan = jax.jit(jax.vmap(lambda p: simulate(path, p, config)._replace(trajectory=None)))
@@ -178,6 +180,12 @@ def fused_comparison(path, batch, steps, block, warps, repeat=2) -> dict:
     row["ratio"] = row["fused_steps_per_s"] / row["scan_steps_per_s"]
     row["agreement"] = agreement(results["scan"], results["fused"])
     row["agreement_stable"] = agreement(results["scan"], results["fused"], stable(params))
+    if reference_path is not None:
+        exact_params = jax.tree.map(lambda x: x.astype(reference_path.weights.dtype) if x.dtype == path.weights.dtype
+                                    else x, params)  # the float32 values, in float64
+        exact = jax.jit(jax.vmap(lambda p: simulate(reference_path, p, config)._replace(trajectory=None)))(exact_params)
+        for name in ("scan", "fused"):
+            row[f"{name}_vs_float64_stable"] = agreement(exact, results[name], stable(params))
     return row
 
 
@@ -274,7 +282,7 @@ def main() -> None:
     ap.add_argument("--tag", default="")
     args = ap.parse_args()
     demo = make_demo("insertion")
-    path = fit_model(demo.t, demo.y, 0.006).path
+    path = path64 = fit_model(demo.t, demo.y, 0.006).path
     if args.float32:
         path = jax.tree.map(lambda x: x.astype(jnp.float32) if jnp.issubdtype(x.dtype, jnp.floating) else x, path)
     rows = {"devices": len(jax.devices()), "dtype": str(path.weights.dtype), "pure_jax": {}, "mjx": {}}
@@ -301,7 +309,8 @@ def main() -> None:
         from gdmp_jax.robot.tracking import CommandPath
 
         for batch in args.fused_batches:
-            row = fused_comparison(path, batch, args.steps, args.block, args.warps)
+            row = fused_comparison(path, batch, args.steps, args.block, args.warps,
+                                   reference_path=path64 if args.float32 else None)
             row["roofline"] = roofline(ops, np.dtype(path.weights.dtype).itemsize, batch, CommandPath().capacity)
             rows["fused"]["batches"][batch] = row
             print(f"{'fused':<12}{batch:>8}{row['fused_steps_per_s']:>14.3e}  scan {row['scan_steps_per_s']:.3e}  "

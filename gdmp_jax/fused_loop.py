@@ -17,7 +17,8 @@ step, per axis, in the same order as the scan.
 
 Memory per loop: the inputs (33 numbers), the delay line ``6 (round(max_delay / dt) + 1)``
 numbers in device memory (written once and read once per step, at one row per step: the only
-per-step traffic besides the path table, whose 1,025 x 18 entries stay in the caches) and 16
+per-step traffic besides the path table, 1,024 rows of 128 bytes in float32 that stay in the
+caches) and 16
 outputs.
 """
 
@@ -31,7 +32,7 @@ import numpy as np
 from jax.experimental import pallas as pl
 
 from gdmp_jax.dmp import Gains, default_gains, scaled_path_table, scaling
-from gdmp_jax.hermite import HermiteTable, hermite_weights, interpolate
+from gdmp_jax.hermite import hermite_weights
 from gdmp_jax.hri import (
     LoopConfig, LoopMetrics, LoopParams, TaskParams, _Sums, _tremor_phases, _wander_phases, finish_metrics,
     intention_phase, step_counts, tremor_wave, validate_params, wander_wave,
@@ -52,8 +53,21 @@ _INPUTS = (
 _ROW = {name: i for i, name in enumerate(_INPUTS)}
 #: Per-path constants: s_f, the goal, the gains alpha and alpha * beta (3 each).
 _CONSTANTS = 10
-#: Columns of the path table (y_ref, y_ref', y_ref'', 3 each), then as many of slopes.
-_COLUMNS = 9
+#: Per knot, the path table holds y_ref and its first three derivatives in s (3 each): the
+#: slope of column ``c`` is column ``c + 3`` (the numbers of ``scaled_path_table``).
+_KNOT = 12
+#: A row of the kernel's table is one interval, ``[knot j, knot j + 1]``, padded to 32 values:
+#: 128 bytes in float32, one cache line, so each lane's lookup touches one line.
+_ROW_WIDTH = 32
+
+
+def _lookup(gather, n_knots: int, s_f, s, columns):
+    """Columns of the path table at ``s`` by cubic Hermite interpolation, with the weights of
+    :func:`gdmp_jax.hermite.interpolate` (so the numbers are the same); ``gather(j, c)`` reads
+    column ``c`` of interval row ``j``."""
+    j, w0, w0s, w1, w1s = hermite_weights(n_knots, s_f, s)
+    return [w0 * gather(j, c) + w0s * gather(j, c + 3) + w1 * gather(j, _KNOT + c) + w1s * gather(j, _KNOT + c + 3)
+            for c in columns]
 
 
 def fused_available() -> bool:
@@ -89,13 +103,11 @@ def _loop_kernel(c_ref, p_ref, tab_ref, out_ref, buf_ref, *, config: LoopConfig,
     y0 = tuple(row(f"y0_{a}") for a in range(3))
     zero = jnp.zeros((block,), dtype)
     moving = speed > 0
+    any_wander, any_tremor = jnp.max(wander) > 0, jnp.max(tremor) > 0  # else skip their sinusoids
     x_goal = jnp.clip(task.s_stop / s_f, 1e-9, 1.0) * s_f
 
     def lookup(s, columns):
-        """The path table at ``s`` (cubic Hermite; the same weights as ``hermite.interpolate``)."""
-        j, w0, w0s, w1, w1s = hermite_weights(n_knots, s_f, s)
-        return [w0 * tab_ref[j, c] + w0s * tab_ref[j, _COLUMNS + c] + w1 * tab_ref[j + 1, c]
-                + w1s * tab_ref[j + 1, _COLUMNS + c] for c in columns]
+        return _lookup(lambda j, c: tab_ref[j, c], n_knots, s_f, s, columns)
 
     def fill(r, carry):  # the delay line starts at rest at y0 (CommandPath.init)
         for a in range(3):
@@ -110,12 +122,14 @@ def _loop_kernel(c_ref, p_ref, tab_ref, out_ref, buf_ref, *, config: LoopConfig,
         t = k.astype(dtype) * dt
         s_h, rate = intention_phase(task, s_f, t)
         point = lookup(s_h, range(6))
+        drifts = jax.lax.cond(any_wander, lambda: [wander_wave(wander_phases[a], t) for a in range(3)],
+                              lambda: [(zero, zero)] * 3)
+        shakes = jax.lax.cond(any_tremor, lambda: [tremor_wave(tremor_phases[a], t) for a in range(3)], lambda: [zero] * 3)
         force = []
-        for a in range(3):
-            drift, drift_rate = wander_wave(wander_phases[a], t)
+        for a, ((drift, drift_rate), shake) in enumerate(zip(drifts, shakes)):
             x_h = jnp.where(moving, point[a], target[a]) + wander * drift
             xdot_h = jnp.where(moving, point[3 + a] * rate, 0.0) + wander * drift_rate
-            force.append(k_h * (x_h - y_m[a]) + b_h * (xdot_h - ydot_m[a]) + tremor * tremor_wave(tremor_phases[a], t))
+            force.append(k_h * (x_h - y_m[a]) + b_h * (xdot_h - ydot_m[a]) + tremor * shake)
         ref = lookup(s, range(9))
         y_ref, tangent, curvature = ref[0:3], ref[3:6], ref[6:9]
         ref_ydot = [tangent[a] * sdot for a in range(3)]
@@ -181,20 +195,23 @@ def _loop_kernel(c_ref, p_ref, tab_ref, out_ref, buf_ref, *, config: LoopConfig,
 
 
 def _path_arrays(path: GeometricPath, config: LoopConfig, gains: Gains, start, goal):
-    """Per-path constants (10,) and the path table (n_knots + 1, 18), evaluated op by op: under
+    """Per-path constants (10,) and the kernel's path table (n_knots, _ROW_WIDTH), one interval
+    per row (see ``_ROW_WIDTH``), evaluated op by op: under
     ``jit`` with the path as an argument, XLA's GPU algebraic simplifier fails on the float32
     path evaluation (docs/known-issues.md)."""
     dtype = path.weights.dtype
     table = scaled_path_table(path, scaling(path, start, goal), goal, config.path_knots)
     constants = jnp.concatenate([path.s_f[None], goal, gains.alpha, gains.alpha * gains.beta]).astype(dtype)
-    return constants, jnp.concatenate([table.values, table.slopes], 1)
+    knots = jnp.concatenate([table.values, table.slopes[:, 6:]], 1)  # (n_knots + 1, _KNOT)
+    pad = jnp.zeros((config.path_knots, _ROW_WIDTH - 2 * _KNOT), dtype)
+    return constants, jnp.concatenate([knots[:-1], knots[1:], pad], 1)
 
 
 def _loop_inputs(params: LoopParams, table, s_f, config: LoopConfig):
     """The per-loop inputs, rows of ``_INPUTS``: (len(_INPUTS), B)."""
     dtype = table.dtype
     s0 = jnp.clip(params.task.s_start, 0.0, s_f)
-    y0 = interpolate(HermiteTable(table[:, :3], table[:, _COLUMNS:_COLUMNS + 3], s_f), s0)
+    y0 = jnp.stack(_lookup(lambda j, c: table[j, c], table.shape[0], s_f, s0, range(3)), -1)
     tremor = jax.vmap(lambda h: _tremor_phases(h, dtype))(params.human).reshape(-1, 9)
     wander = jax.vmap(lambda h: _wander_phases(h, dtype))(params.human).reshape(-1, 6)
     adm, rob, hum, task = params

@@ -324,13 +324,16 @@ def validate_params(params: LoopParams, config: LoopConfig) -> None:
 
 
 def _tremor_phases(human: Human, dtype):
-    """Seeded phases ``(3 frequencies, 3 axes)`` of the tremor, drawn once per loop."""
-    return jax.random.uniform(jax.random.key(human.seed), (3, 3), maxval=2 * jnp.pi, dtype=dtype)
+    """Seeded phases ``(3 frequencies, 3 axes)`` of the tremor, drawn once per loop (in float32
+    whatever ``dtype``, so that a float32 and a float64 loop meet the same human)."""
+    return jax.random.uniform(jax.random.key(human.seed), (3, 3), maxval=2 * jnp.pi, dtype=jnp.float32).astype(dtype)
 
 
 def _wander_phases(human: Human, dtype):
-    """Seeded phases ``(2 frequencies, 3 axes)`` of the wander (the seed's second stream)."""
-    return jax.random.uniform(jax.random.fold_in(jax.random.key(human.seed), 1), (2, 3), maxval=2 * jnp.pi, dtype=dtype)
+    """Seeded phases ``(2 frequencies, 3 axes)`` of the wander (the seed's second stream; float32
+    as the tremor's)."""
+    return jax.random.uniform(jax.random.fold_in(jax.random.key(human.seed), 1), (2, 3), maxval=2 * jnp.pi,
+                              dtype=jnp.float32).astype(dtype)
 
 
 #: Frequencies [Hz] of the tremor's three sinusoids and of the wander's two, per axis.
