@@ -53,7 +53,7 @@ def provenance() -> dict:
     try:
         commit = commit or git("rev-parse", "HEAD").strip() + ("-dirty" if git("status", "--porcelain", "--untracked-files=no").strip() else "")
     except (OSError, subprocess.SubprocessError):
-        commit = os.environ.get("GDMP_GIT_COMMIT")
+        pass
     return {"git_commit": commit, "command": " ".join(["python", *sys.argv])}
 
 
