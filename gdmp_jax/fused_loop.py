@@ -80,8 +80,10 @@ def _dot(u, v):
     return u[0] * v[0] + u[1] * v[1] + u[2] * v[2]
 
 
-def _loop_kernel(c_ref, p_ref, tab_ref, out_ref, buf_ref, *, config: LoopConfig, block: int, n_knots: int):
-    """One block of ``block`` loops, every step of the horizon (see the module docstring)."""
+def _loop_kernel(c_ref, p_ref, tab_ref, out_ref, buf_ref, *, config: LoopConfig, block: int, n_knots: int,
+                 trembling: bool, wandering: bool):
+    """One block of ``block`` loops, every step of the horizon (see the module docstring);
+    ``trembling``/``wandering``: whether any loop of the batch has tremor/wander."""
     n_steps, tail_from, smoothing = step_counts(config)
     capacity = CommandPath(None, config.max_delay, config.dt).capacity
     dt, dtype = config.dt, out_ref.dtype
@@ -103,7 +105,6 @@ def _loop_kernel(c_ref, p_ref, tab_ref, out_ref, buf_ref, *, config: LoopConfig,
     y0 = tuple(row(f"y0_{a}") for a in range(3))
     zero = jnp.zeros((block,), dtype)
     moving = speed > 0
-    any_wander, any_tremor = jnp.max(wander) > 0, jnp.max(tremor) > 0  # else skip their sinusoids
     x_goal = jnp.clip(task.s_stop / s_f, 1e-9, 1.0) * s_f
 
     def lookup(s, columns):
@@ -122,9 +123,9 @@ def _loop_kernel(c_ref, p_ref, tab_ref, out_ref, buf_ref, *, config: LoopConfig,
         t = k.astype(dtype) * dt
         s_h, rate = intention_phase(task, s_f, t)
         point = lookup(s_h, range(6))
-        drifts = jax.lax.cond(any_wander, lambda: [wander_wave(wander_phases[a], t) for a in range(3)],
-                              lambda: [(zero, zero)] * 3)
-        shakes = jax.lax.cond(any_tremor, lambda: [tremor_wave(tremor_phases[a], t) for a in range(3)], lambda: [zero] * 3)
+        # a batch without wander or tremor skips their sinusoids (x 0 adds exactly 0 in the scan)
+        drifts = [wander_wave(wander_phases[a], t) for a in range(3)] if wandering else [(zero, zero)] * 3
+        shakes = [tremor_wave(tremor_phases[a], t) for a in range(3)] if trembling else [zero] * 3
         force = []
         for a, ((drift, drift_rate), shake) in enumerate(zip(drifts, shakes)):
             x_h = jnp.where(moving, point[a], target[a]) + wander * drift
@@ -221,14 +222,16 @@ def _loop_inputs(params: LoopParams, table, s_f, config: LoopConfig):
     return jnp.stack([jnp.asarray(r, dtype) for r in rows])
 
 
-@functools.partial(jax.jit, static_argnames=("config", "block", "num_warps", "interpret"))
-def _run(constants, table, params, *, config: LoopConfig, block: int, num_warps: int, interpret: bool):
+@functools.partial(jax.jit, static_argnames=("config", "block", "num_warps", "interpret", "trembling", "wandering"))
+def _run(constants, table, params, *, config: LoopConfig, block: int, num_warps: int, interpret: bool,
+         trembling: bool = True, wandering: bool = True):
     inputs = _loop_inputs(params, table, constants[0], config)
     total = inputs.shape[1]
     padded = -(-total // block) * block
     inputs = jnp.concatenate([inputs, jnp.repeat(inputs[:, -1:], padded - total, axis=1)], axis=1)
     capacity = CommandPath(None, config.max_delay, config.dt).capacity
-    kernel = functools.partial(_loop_kernel, config=config, block=block, n_knots=config.path_knots)
+    kernel = functools.partial(_loop_kernel, config=config, block=block, n_knots=config.path_knots,
+                               trembling=trembling, wandering=wandering)
     out, _ = pl.pallas_call(
         kernel,
         out_shape=(jax.ShapeDtypeStruct((len(_Sums._fields) + 1, padded), inputs.dtype),
@@ -290,4 +293,6 @@ def simulate_fused(
     goal = path.goal if goal is None else jnp.asarray(goal, dtype)
     interpret = not fused_available() if interpret is None else bool(interpret)
     constants, table = _path_arrays(path, config, Gains(*(jnp.asarray(g, dtype) for g in gains)), start, goal)
-    return _run(constants, table, params, config=config, block=block, num_warps=num_warps, interpret=interpret)
+    return _run(constants, table, params, config=config, block=block, num_warps=num_warps, interpret=interpret,
+                trembling=bool(np.any(np.asarray(params.human.tremor) > 0)),
+                wandering=bool(np.any(np.asarray(params.human.wander) > 0)))
