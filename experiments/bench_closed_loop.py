@@ -4,7 +4,11 @@ phase-margin map.
 
 Usage:
   python experiments/bench_closed_loop.py [--batches 1024 4096 65536] [--steps 2000] [--float32]
-      [--mjx-batches 64 1024] [--fig12] [--host-devices N] [--fused-batches 65536 --block 128 --warps 4]
+      [--mjx-batches 64 1024] [--mjx-impls jax warp] [--mjx-solver off on] [--fig12] [--host-devices N]
+      [--fused-batches 65536 --block 128 --warps 4]
+
+``--mjx-impls jax warp`` runs the Panda loop and the raw step on MJX's JAX implementation and
+on MuJoCo Warp at each batch and solver setting, and compares the loops' metrics.
 
 ``--fig12`` times the sweep three ways: per human (8 calls of 4,800 loops, as before), as one
 ``sweep_loops`` call over a zipped human axis (the scan) and as one call of the fused kernel,
@@ -49,32 +53,38 @@ def random_params(path, n, seed=0):
                        k_h=humans[:, 0], b_h=humans[:, 1], speed=0.1, tremor=0.5, seed=np.arange(n))
 
 
-def loop_rate(path, batch, steps, robot=None, repeat=2):
-    config = LoopConfig(duration=steps * 1e-3)
+def loop_rate(path, batch, steps, robot=None, repeat=2, with_results=False):
+    """Closed-loop steps per second at ``batch`` loops (and, ``with_results``, their metrics)."""
+    config = LoopConfig(duration=steps * 1e-3, window=min(0.5, steps * 1e-3 / 2))
     params = random_params(path, batch)
     run = jax.vmap(lambda p: simulate(path, p, config, robot=robot)._replace(trajectory=None))
     go = lambda: jax.block_until_ready(shard_batch(run, params))  # noqa: E731
-    go()
-    return batch * steps / best_time(go, repeat)
+    results = go()
+    rate = batch * steps / best_time(go, repeat)
+    return (rate, results) if with_results else rate
 
 
-def mjx_step_rate(batch, steps, repeat=2):
+def mjx_step_rate(batch, steps, impl="jax", joint_limits=False, repeat=2):
+    """The raw ``mjx.step`` rate of the Panda at home (the same model and options as
+    :class:`~gdmp_jax.robot.panda.PandaRobot`), batched by ``vmap``."""
     import mujoco
     from mujoco import mjx
 
     from gdmp_jax.robot.panda import HOME, MODEL_PATH
 
     model = mujoco.MjModel.from_xml_path(MODEL_PATH)
-    model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
-    mx = mjx.put_model(model)
-    data = mjx.make_data(mx).replace(qpos=jnp.asarray(HOME), ctrl=jnp.asarray(HOME))
-    batched = jax.tree.map(lambda x: jnp.broadcast_to(x, (batch,) + x.shape), data)
+    model.opt.timestep = 1e-3
+    if not joint_limits:
+        model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
+    mx = mjx.put_model(model, impl=impl)
 
-    def roll(d):
+    def roll(_):
+        d = mjx.make_data(model if impl == "warp" else mx, impl=impl)
+        d = d.replace(qpos=jnp.asarray(HOME, d.qpos.dtype), ctrl=jnp.asarray(HOME, d.ctrl.dtype))
         return jax.lax.scan(lambda d_, _: (mjx.step(mx, d_), None), d, None, length=steps)[0].qpos
 
     rolls = jax.vmap(roll)
-    go = lambda: jax.block_until_ready(shard_batch(rolls, batched))  # noqa: E731
+    go = lambda: jax.block_until_ready(shard_batch(rolls, jnp.arange(batch)))  # noqa: E731
     go()
     return batch * steps / best_time(go, repeat)
 
@@ -273,6 +283,10 @@ def main() -> None:
     ap.add_argument("--mjx-batches", type=int, nargs="*", default=[64])
     ap.add_argument("--steps", type=int, default=2000)
     ap.add_argument("--mjx-steps", type=int, default=200)
+    ap.add_argument("--mjx-impls", nargs="+", default=["jax"], choices=["jax", "warp"],
+                    help="MJX implementations of the Panda (warp: MuJoCo Warp, needs warp-lang)")
+    ap.add_argument("--mjx-solver", nargs="+", default=["off"], choices=["off", "on"],
+                    help="the constraint solver (joint limits) off (free space) and/or on")
     ap.add_argument("--float32", action="store_true")
     ap.add_argument("--fig12", action="store_true", help="time the full Fig. 12 sweep")
     ap.add_argument("--host-devices", type=int, default=1)
@@ -295,12 +309,21 @@ def main() -> None:
         from gdmp_jax.robot.panda import PandaRobot, inverse_kinematics
 
         q0, _ = inverse_kinematics(np.asarray(path.start, dtype=float)[None])
-        robot = PandaRobot(1e-3, q0[0])
-        for batch in args.mjx_batches:
-            rate = loop_rate(path, batch, args.mjx_steps, robot=robot)
-            raw = mjx_step_rate(batch, args.mjx_steps)
-            rows["mjx"][batch] = {"closed_loop_steps_per_s": rate, "raw_mjx_step_per_s": raw, "ratio": rate / raw}
-            print(f"{'MJX Panda':<12}{batch:>8}{rate:>14.3e}{raw:>16.3e}{rate / raw:>8.2f}")
+        for solver in args.mjx_solver:
+            for batch in args.mjx_batches:
+                results = {}
+                for impl in args.mjx_impls:
+                    robot = PandaRobot(1e-3, q0[0], impl=impl, joint_limits=solver == "on")
+                    rate, results[impl] = loop_rate(path, batch, args.mjx_steps, robot=robot, with_results=True)
+                    raw = mjx_step_rate(batch, args.mjx_steps, impl=impl, joint_limits=solver == "on")
+                    row = {"closed_loop_steps_per_s": rate, "raw_mjx_step_per_s": raw, "ratio": rate / raw}
+                    if impl != args.mjx_impls[0]:  # against the first implementation, same loops, same run
+                        base = rows["mjx"][f"{args.mjx_impls[0]}_solver_{solver}"][batch]
+                        row["loop_speedup"] = rate / base["closed_loop_steps_per_s"]
+                        row["raw_step_speedup"] = raw / base["raw_mjx_step_per_s"]
+                        row["agreement_1e-3"] = agreement(results[args.mjx_impls[0]], results[impl], tol=1e-3)
+                    rows["mjx"].setdefault(f"{impl}_solver_{solver}", {})[batch] = row
+                    print(f"{'MJX ' + impl + ' ' + solver:<16}{batch:>8}{rate:>14.3e}{raw:>16.3e}{rate / raw:>8.2f}")
     if args.fused_batches:
         ops = kernel_step_ops(path)
         rows["fused"] = {"ops_per_step": ops, "batches": {}}

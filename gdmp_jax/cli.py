@@ -349,8 +349,11 @@ def _cmd_sweep(args) -> dict:
         from gdmp_jax.robot.panda import PandaRobot, inverse_kinematics
 
         q0, _ = inverse_kinematics(path.start[None])
-        robot = PandaRobot(args.dt, q0[0])
-    result = sweep_loops(path, grid, config, fixed=dict(speed=args.speed, s_stop=s_stop, tremor=args.tremor), robot=robot)
+        robot = PandaRobot(args.dt, q0[0], impl=args.mjx_impl, joint_limits=args.joint_limits)
+    elif args.mjx_impl != "jax" or args.joint_limits:
+        raise ValueError("--mjx-impl and --joint-limits set up the Panda: add --robot panda")
+    result = sweep_loops(path, grid, config, fixed=dict(speed=args.speed, s_stop=s_stop, tremor=args.tremor), robot=robot,
+                         engine=args.engine)
     result.update({k: v for k, v in margin_map(grid).items() if k != "axes"})
     files = [write_csv(os.path.join(args.out, "sweep.csv"), result)]
     with atomic_write(os.path.join(args.out, "sweep.npz"), "wb") as fh:
@@ -479,6 +482,11 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--kh", default=[300.0], help="human stiffness [N/m]: a value or LO HI N", **axis)
     p.add_argument("--bh", default=[10.0], help="human damping [N s/m]: a value or LO HI N", **axis)
     p.add_argument("--robot", default="ideal", choices=["ideal", "panda"], help="pure-JAX tracking (delay t0) or the MJX Panda")
+    p.add_argument("--mjx-impl", default="jax", choices=["jax", "warp"],
+                   help="the Panda on MJX's JAX implementation or on MuJoCo Warp (needs warp-lang; float32)")
+    p.add_argument("--joint-limits", action="store_true", help="keep the Panda's joint limits (constraint solver on)")
+    p.add_argument("--engine", default="auto", choices=["auto", "scan", "fused"],
+                   help="the ideal robot's loops as a vmapped scan or as one fused GPU kernel (auto: fused on a GPU)")
     p.add_argument("--task", default="guide", choices=["guide", "stop"], help="guide along the path, or stop at a point")
     p.add_argument("--stop-at", type=float, default=0.5, help="where the stop task stops, as a fraction of s_f")
     p.add_argument("--speed", type=float, default=0.15, help="speed of the human's intention [m/s]")

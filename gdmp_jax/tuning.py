@@ -79,6 +79,9 @@ def admittance_objective(
     is passed to :func:`~gdmp_jax.hri.simulate` (e.g. a :class:`~gdmp_jax.robot.panda.PandaRobot`).
     """
     validate_params(batch, config)
+    if getattr(robot, "impl", "jax") != "jax" or getattr(robot, "joint_limits", False):
+        raise ValueError("gradients through the Panda need PandaRobot(impl='jax', joint_limits=False): MuJoCo Warp "
+                         "has no reverse mode, nor has MJX's constraint solver")
 
     def objective(log_mb):
         m, b = jnp.exp(log_mb[0]), jnp.exp(log_mb[1])

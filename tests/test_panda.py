@@ -131,3 +131,36 @@ def test_an_orientation_field_turns_the_hand_as_the_task_asks():
     rotation = np.asarray(state.site_xmat[0]).reshape(3, 3)
     angle = np.degrees(np.arccos(np.clip((np.trace(rotation.T @ wanted) - 1) / 2, -1, 1)))
     assert angle < 0.1 and np.linalg.norm(np.asarray(state.site_xpos[0]) - np.asarray(y0)) < 1e-4
+
+
+@pytest.mark.parametrize("joint_limits", [False, True])
+def test_mujoco_warp_runs_the_panda_loop_like_the_jax_implementation(insertion_model, joint_limits):
+    """MuJoCo Warp (float32) against MJX's JAX implementation (float64 under x64) on the same
+    loops, with the constraint solver off and on: equal to float32 integration (2e-3 relative;
+    the loop's own float32 run differs from float64 by 1e-3, test above)."""
+    pytest.importorskip("warp", reason="impl='warp' needs warp-lang (pip install -e '.[test]' installs it)")
+    path = insertion_model.path
+    q0, _ = inverse_kinematics(path.start[None])
+    config = LoopConfig(duration=0.4, window=0.1)
+    params = loop_params(path, m=np.array([1.0, 3.0]), b=17.0, t0=0.01, k_h=300.0, b_h=10.0, speed=0.15,
+                         tremor=0.5, seed=np.arange(2))
+    out = {}
+    for impl in ("jax", "warp"):
+        robot = PandaRobot(1e-3, q0[0], impl=impl, joint_limits=joint_limits)
+        out[impl] = jax.jit(jax.vmap(lambda p, r=robot: simulate(path, p, config, robot=r)._replace(trajectory=None)))(params)
+    assert np.all(np.asarray(out["warp"].finite))
+    for metric in ("tracking_error", "effort", "s_final", "cos_theta_rms", "path_error_max"):
+        np.testing.assert_allclose(getattr(out["warp"], metric), getattr(out["jax"], metric), rtol=2e-3, err_msg=metric)
+
+
+def test_gradients_refuse_warp_and_the_constraint_solver(insertion_model):
+    from gdmp_jax.tuning import admittance_objective, humans_by_delays
+
+    path = insertion_model.path
+    q0, _ = inverse_kinematics(path.start[None])
+    batch = humans_by_delays(path, [(300.0, 10.0)], [0.0], speed=0.15)
+    with pytest.raises(ValueError, match="gradients through the Panda"):
+        admittance_objective(path, batch, LoopConfig(duration=0.2, window=0.05),
+                             robot=PandaRobot(1e-3, q0[0], joint_limits=True))
+    with pytest.raises(ValueError, match="impl must be"):
+        PandaRobot(1e-3, q0[0], impl="cuda")

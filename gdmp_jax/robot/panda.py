@@ -148,17 +148,37 @@ class PandaRobot:
         command (the 6-D differential IK; e.g. ``R*(s)`` at the points ``y*(s)`` of a fine grid),
         instead of leaving its orientation to the null-space pull toward the home pose.
     orientation_weight : weight [m/rad] of the orientation error against the position error.
+    impl : ``"jax"`` (MJX's JAX implementation: jit, vmap and grad) or ``"warp"`` (MuJoCo Warp
+        through MJX, ``pip install warp-lang``: forward only, float32, for sweeps; on the GPU, or
+        on the CPU through Warp's CPU backend).
+    joint_limits : keep the model's joint limits, i.e. the constraint solver on, as on the real
+        arm (for forward sweeps). Off by default: the arm in free space, the only way reverse
+        mode through ``mjx.step`` works (:mod:`gdmp_jax.tuning`).
     """
 
-    def __init__(self, dt: float, q0, gain: float = 1.0, orientation=None, orientation_weight: float = 0.3):
+    def __init__(self, dt: float, q0, gain: float = 1.0, orientation=None, orientation_weight: float = 0.3,
+                 impl: str = "jax", joint_limits: bool = False):
         import mujoco
         from mujoco import mjx
 
+        if impl not in ("jax", "warp"):
+            raise ValueError(f"impl must be 'jax' or 'warp', got {impl!r}")
+        if impl == "warp":
+            try:
+                import warp  # noqa: F401
+            except ImportError as error:
+                raise ImportError("impl='warp' needs the warp-lang package: pip install warp-lang") from error
+            if orientation is not None:
+                raise ValueError("impl='warp' follows positions only: MJX's Warp data has no site rotations; "
+                                 "use impl='jax' with an orientation")
         self._mjx = mjx
         model = mujoco.MjModel.from_xml_path(MODEL_PATH)
         model.opt.timestep = dt
-        model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)  # free space
-        self.model = mjx.put_model(model)
+        if not joint_limits:
+            model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)  # free space
+        self.impl, self.joint_limits = impl, joint_limits
+        self._mj_model = model  # Warp data is made from the MjModel
+        self.model = mjx.put_model(model, impl=impl)
         self.hand = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "hand")
         self.q0 = jnp.asarray(q0)
         self.gain = gain
@@ -166,7 +186,7 @@ class PandaRobot:
         self.orientation_weight = orientation_weight
 
     def init(self, y0, params):
-        data = self._mjx.make_data(self.model)
+        data = self._mjx.make_data(self._mj_model if self.impl == "warp" else self.model, impl=self.impl)
         data = data.replace(qpos=self.q0.astype(data.qpos.dtype), ctrl=self.q0.astype(data.ctrl.dtype))
         return self._mjx.forward(self.model, data)
 
