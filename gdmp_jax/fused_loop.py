@@ -237,6 +237,7 @@ def _run(constants, table, params, *, config: LoopConfig, block: int, num_warps:
         out_shape=(jax.ShapeDtypeStruct((len(_Sums._fields) + 1, padded), inputs.dtype),
                    jax.ShapeDtypeStruct((6 * capacity, padded), inputs.dtype)),
         grid=(padded // block,),
+        name="gdmp_fused_loop",
         interpret=interpret,
         compiler_params=None if interpret else _triton_params(num_warps),
     )(constants, inputs, table)
