@@ -11,7 +11,9 @@ import time
 import gdmp_jax  # noqa: F401  (the XLA flags, before jax is used)
 import jax
 
-jax.config.update("jax_enable_x64", True)  # an entry point: the experiments compute in float64
+# An entry point: the experiments compute in float64, unless GDMP_X64=0 (a float32-only process,
+# e.g. to time MJX's JAX implementation in float32 against MuJoCo Warp, which is float32).
+jax.config.update("jax_enable_x64", os.environ.get("GDMP_X64", "1") != "0")
 
 RESULTS = os.environ.get("GDMP_RESULTS", os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "results"))
 
