@@ -64,10 +64,16 @@ _ROW_WIDTH = 32
 def _lookup(gather, n_knots: int, s_f, s, columns):
     """Columns of the path table at ``s`` by cubic Hermite interpolation, with the weights of
     :func:`gdmp_jax.hermite.interpolate` (so the numbers are the same); ``gather(j, c)`` reads
-    column ``c`` of interval row ``j``."""
+    column ``c`` of interval row ``j``, once per column (a slope is often another column's value)."""
     j, w0, w0s, w1, w1s = hermite_weights(n_knots, s_f, s)
-    return [w0 * gather(j, c) + w0s * gather(j, c + 3) + w1 * gather(j, _KNOT + c) + w1s * gather(j, _KNOT + c + 3)
-            for c in columns]
+    read = {}
+
+    def at(c):
+        if c not in read:
+            read[c] = gather(j, c)
+        return read[c]
+
+    return [w0 * at(c) + w0s * at(c + 3) + w1 * at(_KNOT + c) + w1s * at(_KNOT + c + 3) for c in columns]
 
 
 def fused_available() -> bool:
