@@ -61,17 +61,18 @@ _KNOT = 12
 _ROW_WIDTH = 32
 
 
-def _lookup(gather, n_knots: int, s_f, s, columns):
+def _lookup(gather4, n_knots: int, s_f, s, columns):
     """Columns of the path table at ``s`` by cubic Hermite interpolation, with the weights of
-    :func:`gdmp_jax.hermite.interpolate` (so the numbers are the same); ``gather(j, c)`` reads
-    column ``c`` of interval row ``j``, once per column (a slope is often another column's value)."""
+    :func:`gdmp_jax.hermite.interpolate` (so the numbers are the same); ``gather4(j, c)`` reads
+    columns ``c .. c + 3`` of interval row ``j`` (one 16-byte load per lane in float32), each
+    group once (a slope is often another column's value)."""
     j, w0, w0s, w1, w1s = hermite_weights(n_knots, s_f, s)
     read = {}
 
     def at(c):
-        if c not in read:
-            read[c] = gather(j, c)
-        return read[c]
+        if c // 4 not in read:
+            read[c // 4] = gather4(j, c - c % 4)
+        return read[c // 4][c % 4]
 
     return [w0 * at(c) + w0s * at(c + 3) + w1 * at(_KNOT + c) + w1s * at(_KNOT + c + 3) for c in columns]
 
@@ -113,8 +114,12 @@ def _loop_kernel(c_ref, p_ref, tab_ref, out_ref, buf_ref, *, config: LoopConfig,
     moving = speed > 0
     x_goal = jnp.clip(task.s_stop / s_f, 1e-9, 1.0) * s_f
 
+    def gather4(j, c):  # a (block, 4) gather: one vector load per lane (4x fewer L1 wavefronts)
+        group = tab_ref[j[:, None], c + jnp.arange(4, dtype=jnp.int32)[None, :]]
+        return [jnp.squeeze(v, 1) for v in jnp.split(group, 4, axis=1)]
+
     def lookup(s, columns):
-        return _lookup(lambda j, c: tab_ref[j, c], n_knots, s_f, s, columns)
+        return _lookup(gather4, n_knots, s_f, s, columns)
 
     def fill(r, carry):  # the delay line starts at rest at y0 (CommandPath.init)
         for a in range(3):
@@ -218,7 +223,7 @@ def _loop_inputs(params: LoopParams, table, s_f, config: LoopConfig):
     """The per-loop inputs, rows of ``_INPUTS``: (len(_INPUTS), B)."""
     dtype = table.dtype
     s0 = jnp.clip(params.task.s_start, 0.0, s_f)
-    y0 = jnp.stack(_lookup(lambda j, c: table[j, c], table.shape[0], s_f, s0, range(3)), -1)
+    y0 = jnp.stack(_lookup(lambda j, c: [table[j, c + k] for k in range(4)], table.shape[0], s_f, s0, range(3)), -1)
     tremor = jax.vmap(lambda h: _tremor_phases(h, dtype))(params.human).reshape(-1, 9)
     wander = jax.vmap(lambda h: _wander_phases(h, dtype))(params.human).reshape(-1, 6)
     adm, rob, hum, task = params
