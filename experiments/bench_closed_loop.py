@@ -257,14 +257,16 @@ def roofline(ops: dict, itemsize: int, batch: int, capacity: int) -> dict:
     """Bounds on the fused loop's rate on one H100 SXM (datasheet: 132 SMs x 128 FP32 lanes at
     1.98 GHz = 3.35e13 FP32 instructions/s, 3.35 TB/s HBM3, 50 MB L2). Each transcendental is
     costed at 20 instructions (libdevice's sin/cos/sqrt paths, an estimate); the delay line moves
-    12 values per step (6 stores, 6 gathers), from HBM once the batch's lines outgrow the L2."""
+    12 values per step (6 stores, 6 gathers), from HBM once the batch's lines outgrow the L2; the
+    path table is read by vector loads of 4 values, from the L1 (the kernel's own measure:
+    ncu's L1/TEX throughput)."""
     instructions = ops["arithmetic"] + 20 * ops["transcendental"]
     delay_bytes = 12 * itemsize
     line_bytes = batch * 6 * capacity * itemsize
     return {"instructions_per_step": instructions, "compute_bound_steps_per_s": 3.35e13 / instructions,
             "delay_line_bytes_per_step": delay_bytes, "delay_lines_total_bytes": line_bytes,
             "hbm_bound_steps_per_s": 3.35e12 / delay_bytes,
-            "table_gathers_per_step": ops["loads"] - delay_bytes // itemsize // 2}
+            "table_vector_loads_per_step": ops["loads"] - 6}
 
 
 def margin_map_time():
