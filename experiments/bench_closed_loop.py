@@ -171,16 +171,18 @@ def fig12_times(path) -> dict:
 
 
 def fused_comparison(path, batch, steps, block, warps, reference_path=None, repeat=2) -> dict:
-    """The fused kernel against the vmapped scan at the same batch and steps: both rates, their
-    ratio, the first-call times and the metrics' agreement. With a float64 ``reference_path``
+    """The fused kernel against the vmapped scan at the same batch and steps: both rates (the
+    fused one also through ``simulate_fused``, which checks the parameters on the host first),
+    their ratio, the first-call times and the metrics' agreement. With a float64 ``reference_path``
     (``path`` being float32), both are also compared with the float64 scan of the same loops:
     how far float32 itself takes each from the exact loop."""
     config = LoopConfig(duration=steps * 1e-3)
     params = random_params(path, batch)
     scan = jax.jit(jax.vmap(lambda p: simulate(path, p, config)._replace(trajectory=None)))
-    ways = {"scan": lambda: jax.block_until_ready(scan(params)),
-            "fused": lambda: jax.block_until_ready(fused_loop.simulate_fused(path, params, config, block=block,
-                                                                             num_warps=warps))}
+    fused = fused_loop.fused_loops(path, config, block=block, num_warps=warps)
+    ways = {"scan": lambda: jax.block_until_ready(scan(params)), "fused": lambda: jax.block_until_ready(fused(params)),
+            "fused_with_checks": lambda: jax.block_until_ready(fused_loop.simulate_fused(path, params, config,
+                                                                                         block=block, num_warps=warps))}
     row, results = {"batch": batch, "steps": steps, "block": block, "warps": warps}, {}
     for name, go in ways.items():
         start = time.perf_counter()

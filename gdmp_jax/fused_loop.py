@@ -25,6 +25,7 @@ outputs.
 from __future__ import annotations
 
 import functools
+from typing import Callable
 
 import jax
 import jax.numpy as jnp
@@ -41,7 +42,7 @@ from gdmp_jax.path import GeometricPath
 from gdmp_jax.primitives.timing import admittance_update
 from gdmp_jax.robot.tracking import CommandPath, delay_steps, low_pass
 
-__all__ = ["simulate_fused", "fused_available"]
+__all__ = ["fused_loops", "simulate_fused", "fused_available"]
 
 #: Rows of the per-loop input array, in order (``tremor_phase_fa``: frequency f, axis a).
 _INPUTS = (
@@ -262,9 +263,8 @@ def _triton_params(num_warps: int):
     return plgpu.CompilerParams(num_warps=num_warps, num_stages=1)
 
 
-def simulate_fused(
+def fused_loops(
     path: GeometricPath,
-    params: LoopParams,
     config: LoopConfig = LoopConfig(),
     *,
     gains: Gains | None = None,
@@ -273,7 +273,42 @@ def simulate_fused(
     block: int = 128,
     num_warps: int = 4,
     interpret: bool | None = None,
-) -> LoopMetrics:
+) -> Callable[[LoopParams], LoopMetrics]:
+    """``params -> LoopMetrics``: the fused loops of ``path`` for any batch of parameters, the
+    path's table built once. The parameters are not checked (:func:`simulate_fused` checks them
+    first; :func:`gdmp_jax.sweep.sweep_loops` checks its whole grid once).
+
+    Parameters
+    ----------
+    path : GeometricPath. config : LoopConfig (``record`` must be False).
+    gains, start, goal : as for :func:`~gdmp_jax.hri.simulate`.
+    block : loops per kernel instance (a power of 2; one thread each with ``num_warps = block / 32``).
+    num_warps : warps per block (Triton).
+    interpret : run in Pallas' interpreter (default: unless :func:`fused_available`).
+    """
+    if config.record:
+        raise ValueError("the fused kernel returns metrics only: use simulate with LoopConfig(record=True) for "
+                         "trajectories")
+    if block < 1 or block & (block - 1):
+        raise ValueError(f"block must be a power of 2, got {block}")
+    dtype = path.weights.dtype
+    gains = default_gains(3) if gains is None else gains
+    start = path.start if start is None else jnp.asarray(start, dtype)
+    goal = path.goal if goal is None else jnp.asarray(goal, dtype)
+    interpret = not fused_available() if interpret is None else bool(interpret)
+    constants, table = _path_arrays(path, config, Gains(*(jnp.asarray(g, dtype) for g in gains)), start, goal)
+
+    def run(params: LoopParams) -> LoopMetrics:
+        if np.ndim(params.admittance.m) != 1:
+            raise ValueError(f"params must have one batch axis, got shape {np.shape(params.admittance.m)}")
+        return _run(constants, table, params, config=config, block=block, num_warps=num_warps, interpret=interpret,
+                    trembling=bool(np.any(np.asarray(params.human.tremor) > 0)),
+                    wandering=bool(np.any(np.asarray(params.human.wander) > 0)))
+
+    return run
+
+
+def simulate_fused(path: GeometricPath, params: LoopParams, config: LoopConfig = LoopConfig(), **options) -> LoopMetrics:
     """A batch of GDMP closed loops (default guide, ideal robot) by the fused kernel.
 
     The same loops and metrics as ``jax.vmap(simulate)`` over ``params``, without a
@@ -282,29 +317,14 @@ def simulate_fused(
     Parameters
     ----------
     path : GeometricPath. params : LoopParams with a leading batch axis ``(B,)`` (``target
-        (B, 3)``). config : LoopConfig (``record`` must be False).
-    gains, start, goal : as for :func:`~gdmp_jax.hri.simulate`.
-    block : loops per kernel instance (a power of 2; one thread each with ``num_warps = block / 32``).
-    num_warps : warps per block (Triton).
-    interpret : run in Pallas' interpreter (default: unless :func:`fused_available`).
+        (B, 3)``), checked by :func:`~gdmp_jax.hri.validate_params`. config : LoopConfig.
+    **options : ``gains, start, goal, block, num_warps, interpret`` of :func:`fused_loops`
+        (which repeated calls on one path should use: it builds the path's table once).
 
     Returns
     -------
     LoopMetrics with every field ``(B,)`` and ``trajectory=None``.
     """
-    if config.record:
-        raise ValueError("simulate_fused returns metrics only: use simulate with LoopConfig(record=True) for trajectories")
-    if block < 1 or block & (block - 1):
-        raise ValueError(f"block must be a power of 2, got {block}")
-    if np.ndim(params.admittance.m) != 1:
-        raise ValueError(f"params must have one batch axis, got shape {np.shape(params.admittance.m)}")
+    run = fused_loops(path, config, **options)
     validate_params(params, config)
-    dtype = path.weights.dtype
-    gains = default_gains(3) if gains is None else gains
-    start = path.start if start is None else jnp.asarray(start, dtype)
-    goal = path.goal if goal is None else jnp.asarray(goal, dtype)
-    interpret = not fused_available() if interpret is None else bool(interpret)
-    constants, table = _path_arrays(path, config, Gains(*(jnp.asarray(g, dtype) for g in gains)), start, goal)
-    return _run(constants, table, params, config=config, block=block, num_warps=num_warps, interpret=interpret,
-                trembling=bool(np.any(np.asarray(params.human.tremor) > 0)),
-                wandering=bool(np.any(np.asarray(params.human.wander) > 0)))
+    return run(params)

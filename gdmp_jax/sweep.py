@@ -18,7 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from gdmp_jax._files import atomic_write
-from gdmp_jax.fused_loop import fused_available, simulate_fused
+from gdmp_jax.fused_loop import fused_available, fused_loops
 from gdmp_jax.hri import LoopConfig, LoopMetrics, loop_params, simulate, validate_params
 from gdmp_jax.path import GeometricPath
 from gdmp_jax.sharding import shard_batch
@@ -78,9 +78,10 @@ def _batched_loops(path: GeometricPath, config: LoopConfig, robot, engine: str):
     path stays a constant of the function (as an argument, XLA's GPU algebraic simplifier fails
     on the float32 loop: docs/known-issues.md), so the cache holds the path it was built for and
     checks identity; it keeps the last 16 functions. ``"fused"``:
-    :func:`~gdmp_jax.fused_loop.simulate_fused` (its own ``jit`` takes the path as an argument)."""
+    :func:`~gdmp_jax.fused_loop.fused_loops` (its ``jit`` takes the path's table as an argument;
+    the grid is checked once, by the caller)."""
     if engine == "fused":
-        return lambda part: simulate_fused(path, part, config)
+        return fused_loops(path, config)
     key = (id(path), config, id(robot))
     entry = _RUNS.get(key)
     if entry is None or entry[0] is not path or entry[1] is not robot:
@@ -143,7 +144,7 @@ def sweep_loops(
         Each chunk's metrics are copied into the result while the next chunk runs.
     progress : show a tqdm bar (one step per chunk).
     engine : ``"scan"`` (:func:`~gdmp_jax.hri.simulate`, vmapped and sharded over the local
-        devices), ``"fused"`` (:func:`~gdmp_jax.fused_loop.simulate_fused`: one kernel, the
+        devices), ``"fused"`` (:func:`~gdmp_jax.fused_loop.fused_loops`: one kernel, the
         ideal robot only) or ``"auto"``: fused on a GPU when ``robot`` is None, else scan.
 
     Returns
