@@ -16,10 +16,9 @@ path for gradients: the kernel has no VJP. Both read the same pieces of the loop
 step, per axis, in the same order as the scan.
 
 Memory per loop: the inputs (33 numbers), the delay line ``6 (round(max_delay / dt) + 1)``
-numbers in device memory (written once and read once per step, at one row per step: the only
-per-step traffic besides the path table, 1,024 rows of 128 bytes in float32 that stay in the
-caches) and 16
-outputs.
+numbers in device memory (one row written and one read per step: the only per-step traffic
+besides the path table, 1,024 rows of 128 bytes in float32 that stay in the caches) and 16
+outputs. :func:`fused_loops` builds the path's table once for any number of batches.
 """
 
 from __future__ import annotations
@@ -52,8 +51,6 @@ _INPUTS = (
     *(f"wander_phase_{f}{a}" for f in range(2) for a in range(3)),
 )
 _ROW = {name: i for i, name in enumerate(_INPUTS)}
-#: Per-path constants: s_f, the goal, the gains alpha and alpha * beta (3 each).
-_CONSTANTS = 10
 #: Per knot, the path table holds y_ref and its first three derivatives in s (3 each): the
 #: slope of column ``c`` is column ``c + 3`` (the numbers of ``scaled_path_table``).
 _KNOT = 12
@@ -208,7 +205,7 @@ def _loop_kernel(c_ref, p_ref, tab_ref, out_ref, buf_ref, *, config: LoopConfig,
 
 
 def _path_arrays(path: GeometricPath, config: LoopConfig, gains: Gains, start, goal):
-    """Per-path constants (10,) and the kernel's path table (n_knots, _ROW_WIDTH), one interval
+    """Per-path constants (10,: s_f, the goal, the gains alpha and alpha beta) and the kernel's path table (n_knots, _ROW_WIDTH), one interval
     per row (see ``_ROW_WIDTH``), evaluated op by op: under
     ``jit`` with the path as an argument, XLA's GPU algebraic simplifier fails on the float32
     path evaluation (docs/known-issues.md)."""
