@@ -70,9 +70,9 @@ def _flat_grid(grid: Mapping[str, object]):
 _RUNS: dict = {}
 
 
-def _batched_loops(path: GeometricPath, config: LoopConfig, robot, engine: str):
+def _batched_loops(path: GeometricPath, config: LoopConfig, robot, guide, engine: str):
     """``params -> LoopMetrics`` over a batch of loops of ``path``, one function object per
-    ``(path, config, robot, engine)``, so that a sweep that repeats traces and compiles once.
+    ``(path, config, robot, guide, engine)``, so that a sweep that repeats traces and compiles once.
 
     ``"scan"``: :func:`~gdmp_jax.hri.simulate` vmapped and sharded over the local devices. The
     path stays a constant of the function (as an argument, XLA's GPU algebraic simplifier fails
@@ -82,26 +82,27 @@ def _batched_loops(path: GeometricPath, config: LoopConfig, robot, engine: str):
     the grid is checked once, by the caller)."""
     if engine == "fused":
         return fused_loops(path, config)
-    key = (id(path), config, id(robot))
+    key = (id(path), config, id(robot), id(guide))
     entry = _RUNS.get(key)
-    if entry is None or entry[0] is not path or entry[1] is not robot:
-        loops = jax.vmap(lambda p: simulate(path, p, config, robot=robot)._replace(trajectory=None))
-        entry = _RUNS[key] = (path, robot, lambda part: shard_batch(loops, part))
+    if entry is None or entry[0] is not path or entry[1] is not robot or entry[2] is not guide:
+        loops = jax.vmap(lambda p: simulate(path, p, config, robot=robot, guide=guide)._replace(trajectory=None))
+        entry = _RUNS[key] = (path, robot, guide, lambda part: shard_batch(loops, part))
         while len(_RUNS) > 16:
             _RUNS.pop(next(iter(_RUNS)))
-    return entry[2]
+    return entry[3]
 
 
-def _engine(engine: str, robot, config: LoopConfig) -> str:
-    """The engine a sweep runs on: ``"auto"`` is the fused kernel on a GPU for the ideal robot
-    (it has no robot model and no trajectories), else the scan."""
+def _engine(engine: str, robot, guide, config: LoopConfig) -> str:
+    """The engine a sweep runs on: ``"auto"`` is the fused kernel on a GPU for the GDMP and the
+    ideal robot (it has no robot model, no other guide and no trajectories), else the scan."""
     if engine not in ("auto", "scan", "fused"):
         raise ValueError(f"engine must be 'auto', 'scan' or 'fused', got {engine!r}")
-    if engine == "fused" and (robot is not None or config.record):
-        raise ValueError("engine='fused' runs the ideal robot without trajectories: use engine='scan' for a robot "
-                         "model or LoopConfig(record=True)")
+    plain = robot is None and guide is None and not config.record
+    if engine == "fused" and not plain:
+        raise ValueError("engine='fused' runs the GDMP with the ideal robot, without trajectories: use engine='scan' "
+                         "for a robot model, another guide or LoopConfig(record=True)")
     if engine == "auto":
-        return "fused" if fused_available() and robot is None and not config.record else "scan"
+        return "fused" if fused_available() and plain else "scan"
     return engine
 
 
@@ -125,6 +126,7 @@ def sweep_loops(
     *,
     fixed: Mapping[str, object] | None = None,
     robot=None,
+    guide=None,
     chunk: int | None = None,
     progress: bool = True,
     engine: str = "auto",
@@ -139,13 +141,16 @@ def sweep_loops(
     config : LoopConfig (static).
     fixed : other :func:`~gdmp_jax.hri.loop_params` arguments shared by every loop (e.g. ``target``).
     robot : robot model for :func:`~gdmp_jax.hri.simulate` (default: ideal/delay/low-pass tracking).
+    guide : ``LoopParams -> Guide`` for :func:`~gdmp_jax.hri.simulate`: another method of the
+        comparison (:func:`gdmp_jax.guides.guide`); default the GDMP of ``path``.
     chunk : loops per device call (device memory stays O(chunk)); default the whole grid on a
         GPU/TPU when it fits in a quarter of the memory of the local devices, 4,096 on the CPU.
         Each chunk's metrics are copied into the result while the next chunk runs.
     progress : show a tqdm bar (one step per chunk).
     engine : ``"scan"`` (:func:`~gdmp_jax.hri.simulate`, vmapped and sharded over the local
         devices), ``"fused"`` (:func:`~gdmp_jax.fused_loop.fused_loops`: one kernel, the
-        ideal robot only) or ``"auto"``: fused on a GPU when ``robot`` is None, else scan.
+        GDMP with the ideal robot only) or ``"auto"``: fused on a GPU when ``robot`` and
+        ``guide`` are None, else scan.
 
     Returns
     -------
@@ -159,7 +164,7 @@ def sweep_loops(
     chunk = _chunk_size(total, config, robot) if chunk is None else int(chunk)
     if chunk < 1:
         raise ValueError(f"chunk must be >= 1, got {chunk}")
-    run = _batched_loops(path, config, robot, _engine(engine, robot, config))
+    run = _batched_loops(path, config, robot, guide, _engine(engine, robot, guide, config))
     out = {"axes": axes, **{name: np.empty(total, dtype=bool if name == "finite" else params.admittance.m.dtype)
                             for name in METRIC_NAMES}}
     starts = range(0, total, chunk)

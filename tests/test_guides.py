@@ -83,3 +83,20 @@ def test_every_method_runs_finite_in_one_vmapped_call(fitted):
         assert bool(jnp.all(out.finite)), name
     with pytest.raises(ValueError, match="unknown co-manipulation method 'foo'"):
         guide("foo", None, path.start, path.goal)
+
+
+def test_a_sweep_runs_any_method(fitted, insertion_model):
+    """sweep_loops(guide=...) runs another method's loops over a grid: each grid point equals
+    the single loop simulated with the same guide."""
+    from gdmp_jax.sweep import sweep_loops
+
+    path = insertion_model.path
+    g = guide("rdmp", fitted["rdmp"], path.start, path.goal)
+    grid = {"m": [1.0, 3.0], "b": [10.0, 25.0]}
+    out = sweep_loops(path, grid, CONFIG, fixed=dict(k_h=800.0, b_h=20.0, speed=0.1), guide=g, progress=False)
+    single = jax.jit(lambda p: simulate(path, p, CONFIG, guide=g))(
+        loop_params(path, m=3.0, b=10.0, k_h=800.0, b_h=20.0, speed=0.1))
+    for name in ("s_final", "effort", "tracking_error"):
+        np.testing.assert_allclose(out[name][1, 0], getattr(single, name), rtol=1e-12, err_msg=name)
+    default = sweep_loops(path, grid, CONFIG, fixed=dict(k_h=800.0, b_h=20.0, speed=0.1), progress=False)
+    assert not np.allclose(out["s_final"], default["s_final"])  # the RDMP's loop is not the GDMP's
