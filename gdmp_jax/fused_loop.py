@@ -81,6 +81,11 @@ def fused_available() -> bool:
     return jax.default_backend() == "gpu"
 
 
+def _capacity(config: LoopConfig) -> int:
+    """Rows of the delay line, as :class:`~gdmp_jax.robot.tracking.CommandPath` sizes it."""
+    return CommandPath(None, config.max_delay, config.dt).capacity
+
+
 def _dot(u, v):
     return u[0] * v[0] + u[1] * v[1] + u[2] * v[2]
 
@@ -90,7 +95,7 @@ def _loop_kernel(c_ref, p_ref, tab_ref, out_ref, buf_ref, *, config: LoopConfig,
     """One block of ``block`` loops, every step of the horizon (see the module docstring);
     ``trembling``/``wandering``: whether any loop of the batch has tremor/wander."""
     n_steps, tail_from, smoothing = step_counts(config)
-    capacity = CommandPath(None, config.max_delay, config.dt).capacity
+    capacity = _capacity(config)
     dt, dtype = config.dt, out_ref.dtype
     i = pl.program_id(0)
     cols = pl.ds(i * block, block)
@@ -205,10 +210,10 @@ def _loop_kernel(c_ref, p_ref, tab_ref, out_ref, buf_ref, *, config: LoopConfig,
 
 
 def _path_arrays(path: GeometricPath, config: LoopConfig, gains: Gains, start, goal):
-    """Per-path constants (10,: s_f, the goal, the gains alpha and alpha beta) and the kernel's path table (n_knots, _ROW_WIDTH), one interval
-    per row (see ``_ROW_WIDTH``), evaluated op by op: under
-    ``jit`` with the path as an argument, XLA's GPU algebraic simplifier fails on the float32
-    path evaluation (docs/known-issues.md)."""
+    """Per-path constants (10,: s_f, the goal, the gains alpha and alpha beta) and the kernel's
+    path table (n_knots, _ROW_WIDTH), one interval per row, evaluated op by op: under ``jit``
+    with the path as an argument, XLA's GPU algebraic simplifier fails on the float32 path
+    evaluation (docs/known-issues.md)."""
     dtype = path.weights.dtype
     table = scaled_path_table(path, scaling(path, start, goal), goal, config.path_knots)
     constants = jnp.concatenate([path.s_f[None], goal, gains.alpha, gains.alpha * gains.beta]).astype(dtype)
@@ -238,7 +243,7 @@ def _run(constants, table, params, *, config: LoopConfig, block: int, num_warps:
     total = inputs.shape[1]
     padded = -(-total // block) * block
     inputs = jnp.concatenate([inputs, jnp.repeat(inputs[:, -1:], padded - total, axis=1)], axis=1)
-    capacity = CommandPath(None, config.max_delay, config.dt).capacity
+    capacity = _capacity(config)
     kernel = functools.partial(_loop_kernel, config=config, block=block, n_knots=config.path_knots,
                                trembling=trembling, wandering=wandering)
     out, _ = pl.pallas_call(
