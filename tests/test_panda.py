@@ -115,15 +115,19 @@ def test_a_float32_loop_runs_on_the_mjx_panda_and_stays_float32(insertion_model)
         np.testing.assert_allclose(getattr(out["f32"], metric), getattr(out["f64"], metric), rtol=1e-3)
 
 
-def test_an_orientation_field_turns_the_hand_as_the_task_asks():
+@pytest.mark.parametrize("impl", ["jax", "warp"])
+def test_an_orientation_field_turns_the_hand_as_the_task_asks(impl):
     """The 6-D differential IK: held at one point with a wanted rotation 34 deg away, the hand
-    turns onto it (within 0.1 deg after 1.5 s) and keeps its position (within 0.1 mm)."""
+    turns onto it (within 0.1 deg after 1.5 s) and keeps its position (within 0.1 mm), on MJX's
+    JAX implementation and on MuJoCo Warp."""
     from gdmp_jax import quaternion as quat
 
+    if impl == "warp":
+        pytest.importorskip("warp", reason="impl='warp' needs warp-lang (pip install -e '.[test]' installs it)")
     y0 = jnp.array([0.5, 0.0, 0.4])
     q0, _ = inverse_kinematics(y0[None])
     wanted = np.asarray(quat.to_matrix(quat.multiply(quat.exp(jnp.array([0.3, 0.0, 0.5])), jnp.array([0.0, 1.0, 0.0, 0.0]))))
-    robot = PandaRobot(1e-3, q0[0], orientation=(np.asarray(y0)[None], wanted[None]))
+    robot = PandaRobot(1e-3, q0[0], orientation=(np.asarray(y0)[None], wanted[None]), impl=impl)
     step = jax.jit(lambda s: robot.step(s, None, y0, jnp.zeros(3), jnp.zeros(3)))
     state = robot.init(y0, None)
     for _ in range(1500):

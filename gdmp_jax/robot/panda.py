@@ -168,9 +168,6 @@ class PandaRobot:
                 import warp  # noqa: F401
             except ImportError as error:
                 raise ImportError("impl='warp' needs the warp-lang package: pip install warp-lang") from error
-            if orientation is not None:
-                raise ValueError("impl='warp' follows positions only: MJX's Warp data has no site rotations; "
-                                 "use impl='jax' with an orientation")
         self._mjx = mjx
         model = mujoco.MjModel.from_xml_path(MODEL_PATH)
         model.opt.timestep = dt
