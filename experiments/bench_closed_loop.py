@@ -53,11 +53,16 @@ def random_params(path, n, seed=0):
                        k_h=humans[:, 0], b_h=humans[:, 1], speed=0.1, tremor=0.5, seed=np.arange(n))
 
 
+def batched_loops(path, config, robot=None):
+    """``params -> LoopMetrics`` for a batch of loops: the vmapped scan, the reference."""
+    return jax.vmap(lambda p: simulate(path, p, config, robot=robot)._replace(trajectory=None))
+
+
 def loop_rate(path, batch, steps, robot=None, repeat=2, with_results=False):
     """Closed-loop steps per second at ``batch`` loops (and, ``with_results``, their metrics)."""
     config = LoopConfig(duration=steps * 1e-3, window=min(0.5, steps * 1e-3 / 2))
     params = random_params(path, batch)
-    run = jax.vmap(lambda p: simulate(path, p, config, robot=robot)._replace(trajectory=None))
+    run = batched_loops(path, config, robot)
     go = lambda: jax.block_until_ready(shard_batch(run, params))  # noqa: E731
     results = go()
     rate = batch * steps / best_time(go, repeat)
@@ -178,7 +183,7 @@ def fused_comparison(path, batch, steps, block, warps, reference_path=None, repe
     how far float32 itself takes each from the exact loop."""
     config = LoopConfig(duration=steps * 1e-3)
     params = random_params(path, batch)
-    scan = jax.jit(jax.vmap(lambda p: simulate(path, p, config)._replace(trajectory=None)))
+    scan = jax.jit(batched_loops(path, config))
     fused = fused_loop.fused_loops(path, config, block=block, num_warps=warps)
     ways = {"scan": lambda: jax.block_until_ready(scan(params)), "fused": lambda: jax.block_until_ready(fused(params)),
             "fused_with_checks": lambda: jax.block_until_ready(fused_loop.simulate_fused(path, params, config,
@@ -195,7 +200,7 @@ def fused_comparison(path, batch, steps, block, warps, reference_path=None, repe
     if reference_path is not None:
         exact_params = jax.tree.map(lambda x: x.astype(reference_path.weights.dtype) if x.dtype == path.weights.dtype
                                     else x, params)  # the float32 values, in float64
-        exact = jax.jit(jax.vmap(lambda p: simulate(reference_path, p, config)._replace(trajectory=None)))(exact_params)
+        exact = jax.jit(batched_loops(reference_path, config))(exact_params)
         for name in ("scan", "fused"):
             row[f"{name}_vs_float64_stable"] = agreement(exact, results[name], stable(params))
     return row

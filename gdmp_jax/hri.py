@@ -323,22 +323,25 @@ def validate_params(params: LoopParams, config: LoopConfig) -> None:
         raise ValueError(f"window={config.window:g} must be > 0 and shorter than the run ({config.duration:g} s)")
 
 
-def _tremor_phases(human: Human, dtype):
-    """Seeded phases ``(3 frequencies, 3 axes)`` of the tremor, drawn once per loop (in float32
-    whatever ``dtype``, so that a float32 and a float64 loop meet the same human)."""
-    return jax.random.uniform(jax.random.key(human.seed), (3, 3), maxval=2 * jnp.pi, dtype=jnp.float32).astype(dtype)
-
-
-def _wander_phases(human: Human, dtype):
-    """Seeded phases ``(2 frequencies, 3 axes)`` of the wander (the seed's second stream; float32
-    as the tremor's)."""
-    return jax.random.uniform(jax.random.fold_in(jax.random.key(human.seed), 1), (2, 3), maxval=2 * jnp.pi,
-                              dtype=jnp.float32).astype(dtype)
-
-
 #: Frequencies [Hz] of the tremor's three sinusoids and of the wander's two, per axis.
 TREMOR_HZ = (8.0, 10.0, 12.0)
 WANDER_HZ = (0.3, 0.7)
+
+
+def _seeded_phases(key, n_frequencies: int, dtype):
+    """Phases ``(n_frequencies, 3 axes)`` in [0, 2 pi), drawn in float32 whatever ``dtype``, so
+    that a float32 and a float64 loop meet the same human."""
+    return jax.random.uniform(key, (n_frequencies, 3), maxval=2 * jnp.pi, dtype=jnp.float32).astype(dtype)
+
+
+def _tremor_phases(human: Human, dtype):
+    """Seeded phases ``(3 frequencies, 3 axes)`` of the tremor, drawn once per loop."""
+    return _seeded_phases(jax.random.key(human.seed), len(TREMOR_HZ), dtype)
+
+
+def _wander_phases(human: Human, dtype):
+    """Seeded phases ``(2 frequencies, 3 axes)`` of the wander (the seed's second stream)."""
+    return _seeded_phases(jax.random.fold_in(jax.random.key(human.seed), 1), len(WANDER_HZ), dtype)
 
 
 def wander_wave(phases, t):
@@ -382,6 +385,7 @@ class StepCounts(NamedTuple):
 
 
 def step_counts(config: LoopConfig) -> StepCounts:
+    """The :class:`StepCounts` of ``config``."""
     n_steps = int(round(config.duration / config.dt))
     return StepCounts(n_steps, n_steps - n_steps // 4, float(-np.expm1(-config.dt / (0.5 * config.window))))
 
