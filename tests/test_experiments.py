@@ -67,3 +67,26 @@ def test_fig16_mjx_identifies_the_panda_and_compares_the_maps(tmp_path):
     for model in ("eq41_equivalent_delay", "lag_model"):
         assert 0.0 <= result[model]["agreement_with_mjx"] <= 1.0
     assert result["loops"] == 9 and (tmp_path / "fig16_mjx.png").stat().st_size > 0
+
+
+def test_bench_closed_loop_compares_the_fused_kernel_and_warp_and_writes_its_json(tmp_path):
+    """bench_closed_loop.py --fused-batches / --mjx-impls on the CPU (the kernel interpreted,
+    Warp on its CPU backend): its float64 comparison finds the kernel equal to the scan on every
+    loop, it counts the kernel's operations, and it records the Warp loop against the JAX one."""
+    pytest.importorskip("warp", reason="--mjx-impls warp needs warp-lang (the test extra installs it)")
+    env = {**os.environ, "GDMP_RESULTS": str(tmp_path), "GDMP_GIT_COMMIT": "test"}
+    out = subprocess.run([sys.executable, os.path.join(ROOT, "experiments", "bench_closed_loop.py"), "--batches",
+                          "--fused-batches", "8", "--steps", "600", "--block", "8", "--mjx-batches", "2",
+                          "--mjx-steps", "100", "--mjx-impls", "jax", "warp", "--tag", "_test"],
+                         capture_output=True, text=True, env=env, timeout=900)
+    assert out.returncode == 0, out.stderr[-2000:]
+    result = json.loads((tmp_path / "bench_closed_loop_cpu_test.json").read_text())
+    assert result["git_commit"] == "test" and "--fused-batches" in result["command"]
+    ops = result["fused"]["ops_per_step"]
+    assert ops["loads"] == 18 and ops["stores"] == 6 and ops["arithmetic"] > 300 and ops["transcendental"] >= 20
+    row = result["fused"]["batches"]["8"]
+    assert row["agreement"]["finite_flags_agree"] == 1.0 and row["agreement"]["share_all_metrics_within_tol"] == 1.0
+    assert row["fused_steps_per_s"] > 0 and row["ratio"] > 0
+    assert 0 < row["roofline"]["compute_bound_steps_per_s"] < row["roofline"]["hbm_bound_steps_per_s"]
+    warp = result["mjx"]["warp_solver_off"]["2"]
+    assert warp["loop_speedup"] > 0 and warp["agreement_1e-3"]["share_all_metrics_within_tol"] == 1.0
