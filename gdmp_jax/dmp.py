@@ -22,14 +22,13 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from gdmp_jax.hermite import HermiteTable, hermite_table
 from gdmp_jax.path import GeometricPath, evaluate
 from gdmp_jax.phase import Phase
 from gdmp_jax.primitives import rollout as primitive_rollout
 from gdmp_jax.primitives.gdmp import path_primitive
 from gdmp_jax.primitives.timing import tabulated
 from gdmp_jax.primitives._base import Task, Trajectory
-from gdmp_jax.scaling import Gains, default_gains, scaling
+from gdmp_jax.scaling import Gains, default_gains, scaled_path, scaled_path_table, scaling
 
 __all__ = [
     "Gains",
@@ -59,35 +58,6 @@ class SphereObstacles(NamedTuple):
     radii: jax.Array
     gain: jax.Array
     influence: jax.Array
-
-
-def scaled_path(path: GeometricPath, s, eta, goal, order: int = 2) -> tuple[jax.Array, ...]:
-    """The scaled path ``y_ref(s) = g + E (y*(s) - g_r)`` and its s-derivatives ``E y*^(k)(s)`` (eq. 14).
-
-    Parameters
-    ----------
-    s : (...) phase. eta, goal : (d,). order : highest derivative, 0 to 3.
-
-    Returns
-    -------
-    tuple of ``order + 1`` arrays of shape ``(..., d)``.
-    """
-    values = evaluate(path, s, order=order)
-    return (goal + eta * (values[0] - path.goal),) + tuple(eta * v for v in values[1:])
-
-
-def scaled_path_table(path: GeometricPath, eta, goal, n_knots: int = 1024) -> HermiteTable:
-    """:func:`scaled_path` to second order as a cubic Hermite table (:mod:`gdmp_jax.hermite`).
-
-    Columns ``[y_ref, E y*', E y*'']`` (3 d), for inner loops that evaluate one path at many
-    phases; read back with ``jnp.split(interpolate(table, s), 3, axis=-1)``.
-    """
-
-    def fn(s):
-        y_ref, dy, ddy, dddy = scaled_path(path, s, eta, goal, order=3)
-        return jnp.concatenate([y_ref, dy, ddy], -1), jnp.concatenate([dy, ddy, dddy], -1)
-
-    return hermite_table(fn, path.s_f, n_knots)
 
 
 def reference(path: GeometricPath, s, sdot, sddot, eta, goal):

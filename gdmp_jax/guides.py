@@ -29,7 +29,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 
 from gdmp_jax import primitives as P
-from gdmp_jax.hri import Guide
+from gdmp_jax.primitives._guide import Guide
 from gdmp_jax.primitives._base import Reference, Task, TimingLaw, phase_state
 from gdmp_jax.primitives.timing import admittance, canonical, speed_scaled
 

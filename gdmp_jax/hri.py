@@ -42,6 +42,7 @@ from gdmp_jax.dmp import Gains, default_gains, scaled_path_table, scaling
 from gdmp_jax.hermite import interpolate
 from gdmp_jax.path import GeometricPath
 from gdmp_jax.primitives._base import LawInputs, PhaseState, Reference, TimingLaw, acceleration
+from gdmp_jax.primitives._guide import Guide
 from gdmp_jax.primitives.timing import admittance
 from gdmp_jax.robot.tracking import CommandPath
 
@@ -134,30 +135,6 @@ class LoopConfig(NamedTuple):
     goal_radius: float = 5e-3
     force_floor: float = 0.1
     path_knots: int = 1024
-
-
-class Guide(NamedTuple):
-    """What guides the hand: a primitive's reference and the timing law of its phase.
-
-    Attributes
-    ----------
-    reference : ``PhaseState -> Reference``, called with ``xddot = 0``: the loop adds
-        ``tangent * xddot`` itself once the law has set this step's ``xddot`` (exact for every
-        primitive of :mod:`gdmp_jax.primitives`, whose ``y_ref''`` is affine in ``xddot``).
-    law : TimingLaw of the phase (eq. 27 for the GDMP; any law for the others).
-    x_end : where the phase ends (``completion`` and ``progress_lag`` read ``x / x_end``).
-    initial : (3,) the hand's initial position (None: the reference at the initial phase; the
-        classical DMP's reference is its goal, so its guide gives the start).
-    force_gain : how much of ``F_h`` enters the transformation system: 1 as in eq. (28) (and
-        for gravity compensation), 0 for a DMP that runs on its own clock and a stiff position
-        controller (the human then only pushes against it; SSDMP reads the force in its law).
-    """
-
-    reference: Callable[[PhaseState], Reference]
-    law: TimingLaw
-    x_end: jax.Array
-    initial: jax.Array | None = None
-    force_gain: float = 1.0
 
 
 class LoopMetrics(NamedTuple):

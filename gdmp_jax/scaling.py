@@ -1,4 +1,5 @@
-"""The per-axis gains of the transformation system and the start/goal scaling ``eta`` (eq. 9, 15).
+"""The per-axis gains of the transformation system, the start/goal scaling ``eta`` (eq. 9, 15)
+and the scaled path ``y_ref(s) = g + E (y*(s) - g_r)`` (eq. 14), also as a Hermite table.
 
 An axis whose demonstration does not move from start to goal (``|g_r - y_r(0)| <= tol``) cannot
 be scaled: if the new start and goal are also equal on that axis, ``eta = 1`` there (the path
@@ -15,9 +16,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from gdmp_jax import _validation
-from gdmp_jax.path import GeometricPath
+from gdmp_jax.hermite import HermiteTable, hermite_table
+from gdmp_jax.path import GeometricPath, evaluate
 
-__all__ = ["Gains", "default_gains", "scaling"]
+__all__ = ["Gains", "default_gains", "scaling", "scaled_path", "scaled_path_table"]
 
 
 class Gains(NamedTuple):
@@ -60,3 +62,32 @@ def scaling(path: GeometricPath, start, goal, tol: float = 1e-9) -> jax.Array:
     wanted = jnp.asarray(goal) - jnp.asarray(start)
     degenerate = jnp.abs(demo) <= tol
     return jnp.where(degenerate, 1.0, wanted / jnp.where(degenerate, 1.0, demo))
+
+
+def scaled_path(path: GeometricPath, s, eta, goal, order: int = 2) -> tuple[jax.Array, ...]:
+    """The scaled path ``y_ref(s) = g + E (y*(s) - g_r)`` and its s-derivatives ``E y*^(k)(s)`` (eq. 14).
+
+    Parameters
+    ----------
+    s : (...) phase. eta, goal : (d,). order : highest derivative, 0 to 3.
+
+    Returns
+    -------
+    tuple of ``order + 1`` arrays of shape ``(..., d)``.
+    """
+    values = evaluate(path, s, order=order)
+    return (goal + eta * (values[0] - path.goal),) + tuple(eta * v for v in values[1:])
+
+
+def scaled_path_table(path: GeometricPath, eta, goal, n_knots: int = 1024) -> HermiteTable:
+    """:func:`scaled_path` to second order as a cubic Hermite table (:mod:`gdmp_jax.hermite`).
+
+    Columns ``[y_ref, E y*', E y*'']`` (3 d), for inner loops that evaluate one path at many
+    phases; read back with ``jnp.split(interpolate(table, s), 3, axis=-1)``.
+    """
+
+    def fn(s):
+        y_ref, dy, ddy, dddy = scaled_path(path, s, eta, goal, order=3)
+        return jnp.concatenate([y_ref, dy, ddy], -1), jnp.concatenate([dy, ddy, dddy], -1)
+
+    return hermite_table(fn, path.s_f, n_knots)
