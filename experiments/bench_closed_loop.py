@@ -14,7 +14,7 @@ on MuJoCo Warp at each batch and solver setting, and compares the loops' metrics
 ``sweep_loops`` call over a zipped human axis (the scan) and as one call of the fused kernel,
 each with and after compilation, and compares their metrics with the per-human scan's.
 
-``--fused-batches`` times the fused kernel (:mod:`gdmp_jax.fused_loop`) against the scan at the
+``--fused-batches`` times the fused kernel (:mod:`gdmp_jax.loop.fused`) against the scan at the
 same batch and steps, in the same process, compares every metric, and counts the kernel's
 operations per loop step (the roofline's numerator).
 
@@ -36,10 +36,11 @@ import jax.numpy as jnp
 import numpy as np
 from _common import best_time, write_json
 
-from gdmp_jax import fused_loop
+from gdmp_jax.loop import fused as fused_loop
+from gdmp_jax import robot as robots
 from gdmp_jax.demos import make_demo
-from gdmp_jax.hri import LoopConfig, loop_params, simulate
-from gdmp_jax.io import fit_model
+from gdmp_jax.loop import LoopConfig, loop_params, simulate
+from gdmp_jax.primitives.gdmp import fit_model
 from gdmp_jax.sharding import shard_batch
 from gdmp_jax.stability import margins
 from gdmp_jax.sweep import HUMANS, METRIC_NAMES, margin_map, sweep_loops
@@ -217,7 +218,7 @@ def stable(params, margin_deg=5.0):
 def kernel_step_ops(path, config=LoopConfig(duration=1.0)) -> dict:
     """The fused kernel's operations per loop per step, by primitive, from its jaxpr (each
     operation acts on one value per loop): the step is the largest loop body of the kernel."""
-    from gdmp_jax.dmp import default_gains
+    from gdmp_jax.scaling import default_gains
 
     params = loop_params(path, m=np.ones(2))
     constants, table = fused_loop._path_arrays(path, config, default_gains(3), path.start, path.goal)
@@ -315,14 +316,11 @@ def main() -> None:
         rows["pure_jax"][batch] = rate
         print(f"{'pure JAX':<12}{batch:>8}{rate:>14.3e}")
     if args.mjx_batches:
-        from gdmp_jax.robot.panda import PandaRobot, inverse_kinematics
-
-        q0, _ = inverse_kinematics(np.asarray(path.start, dtype=float)[None])
         for solver in args.mjx_solver:
             for batch in args.mjx_batches:
                 results = {}
                 for impl in args.mjx_impls:
-                    robot = PandaRobot(1e-3, q0[0], impl=impl, joint_limits=solver == "on")
+                    robot = robots.build("panda", path, dt=1e-3, impl=impl, joint_limits=solver == "on")
                     rate, results[impl] = loop_rate(path, batch, args.mjx_steps, robot=robot, with_results=True)
                     raw = mjx_step_rate(batch, args.mjx_steps, impl=impl, joint_limits=solver == "on")
                     row = {"closed_loop_steps_per_s": rate, "raw_mjx_step_per_s": raw, "ratio": rate / raw}

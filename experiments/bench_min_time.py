@@ -11,7 +11,7 @@ Problems, on the embedded insertion demonstration with the Panda joint path q*(s
   no jerk limits).
 One at a time: wall time after compilation and T_f of each solver, with TOPP-RA on a 4,000-
 interval grid and IPOPT on 1,000 intervals as the accuracy references; for ``joints`` also the
-exact method (``gdmp_jax.topp``) and TOPP-RA on the same 2,000 and 8,000 intervals. Batch: ``--batch``
+exact method (``gdmp_jax.min_time.topp``) and TOPP-RA on the same 2,000 and 8,000 intervals. Batch: ``--batch``
 ``joints`` problems with the joint limits scaled by random factors in [0.5, 1.5], solved as one
 vmapped call, against TOPP-RA's sequential throughput (``--sequential`` of the same problems
 solved one after another). The peers run only where the ``compare`` extra is installed; on a
@@ -28,7 +28,7 @@ import numpy as np
 from _common import best_time, write_json
 
 from gdmp_jax.demos import make_demo
-from gdmp_jax.io import fit_model, with_joint_path
+from gdmp_jax.primitives.gdmp import fit_model, with_joint_path
 from gdmp_jax.min_time import Schedule, limits, min_time_phase
 from gdmp_jax.robot.panda import QDDOT_MAX, QDOT_MAX
 

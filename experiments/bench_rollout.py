@@ -20,8 +20,9 @@ import numpy as np
 from _common import best_time, write_json
 
 from gdmp_jax.demos import make_demo
-from gdmp_jax.dmp import default_gains, reference, rollout, scaling
-from gdmp_jax.io import fit_model
+from gdmp_jax.primitives.gdmp import reference, rollout
+from gdmp_jax.scaling import default_gains, scaling
+from gdmp_jax.primitives.gdmp import fit_model
 from gdmp_jax.phase import Phase
 from gdmp_jax.sharding import shard_batch
 

@@ -6,7 +6,7 @@ Usage: python experiments/fig03_spatial_adaptation.py   (writes results/fig03_*.
 from _common import out_path, write_json
 
 from gdmp_jax.demos import make_demo
-from gdmp_jax.io import fit_model
+from gdmp_jax.primitives.gdmp import fit_model
 from gdmp_jax.plots import plot_spatial_adaptation
 from gdmp_jax.scenarios import spatial_adaptation
 

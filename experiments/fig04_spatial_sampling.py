@@ -7,7 +7,7 @@ import numpy as np
 from _common import out_path, write_json
 
 from gdmp_jax.demos import make_demo
-from gdmp_jax.io import fit_model
+from gdmp_jax.primitives.gdmp import fit_model
 from gdmp_jax.plots import plot_spatial_sampling
 from gdmp_jax.sampling import spatial_sampling
 

@@ -15,7 +15,7 @@ import jax.numpy as jnp
 from _common import out_path, write_json
 
 from gdmp_jax.demos import make_demo
-from gdmp_jax.io import fit_model, with_joint_path
+from gdmp_jax.primitives.gdmp import fit_model, with_joint_path
 from gdmp_jax.min_time import binding, limits, min_time_phase
 from gdmp_jax.path import evaluate
 from gdmp_jax.phase import original_phase

@@ -1,7 +1,7 @@
 """Fig. 9: the minimum-time problem under the task-space limits (25), GDMP against the DMPs
 the paper compares with (Sect. 5.1), every number measured from the trajectory each produced.
 
-- gdmp: the exact minimum-time phase of the arc-length path (``gdmp_jax.topp``) gives T*.
+- gdmp: the exact minimum-time phase of the arc-length path (``gdmp_jax.min_time.topp``) gives T*.
 - dmp: the classical DMP time-scaled to T* (tau = T*).
 - tcdmp: the temporally coupled DMP with nominal duration T* and the same limits.
 - rdmp: the RDMP driven by the min-time law of its own time phase x (the same solver on its
@@ -34,7 +34,7 @@ from gdmp_jax import primitives as P
 from gdmp_jax.min_time import limits
 from gdmp_jax.primitives.timing import canonical, tabulated, temporal_coupling
 from gdmp_jax.sampling import spatial_sampling
-from gdmp_jax.topp import evaluate_at, topp
+from gdmp_jax.min_time.topp import evaluate_at, topp
 
 DT = 1e-3
 SETTLE = 1.0
@@ -58,7 +58,7 @@ def distance_to_polyline(points, poly, chunk=512):
 
 
 def min_time_law(path, lim):
-    """The exact minimum-time phase of ``path`` under (25) (``gdmp_jax.topp``, 4,000 intervals),
+    """The exact minimum-time phase of ``path`` under (25) (``gdmp_jax.min_time.topp``, 4,000 intervals),
     evaluated on the DT grid (piecewise-quadratic s(t): s, sdot, sddot exactly), then SETTLE s at rest."""
     solution = topp(path, lim, n_intervals=4000, active=("task_v", "task_a"))
     T = float(solution.T_f)
@@ -70,7 +70,7 @@ def min_time_law(path, lim):
 
 def run_methods(t, y, delta, v, a):
     lim = limits(task_v=v, task_a=a)
-    fitted = {name: P.get(name).fit(t, y, **({"delta": delta} if name == "gdmp" else {}))
+    fitted = {name: P.fit(name, t, y, delta=delta)
               for name in ("gdmp", "dmp", "tcdmp", "rdmp", "aldmp")}
     law, n, T_star = min_time_law(fitted["gdmp"].path, lim)
     runs = {"gdmp": (law, n)}

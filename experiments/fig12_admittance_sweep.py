@@ -12,8 +12,8 @@ import numpy as np
 from _common import out_path, write_json
 
 from gdmp_jax.demos import make_demo
-from gdmp_jax.hri import LoopConfig
-from gdmp_jax.io import fit_model
+from gdmp_jax.loop import LoopConfig
+from gdmp_jax.primitives.gdmp import fit_model
 from gdmp_jax.plots import plot_maps
 from gdmp_jax.sweep import HUMANS, sweep_loops, write_csv
 

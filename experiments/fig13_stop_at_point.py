@@ -8,8 +8,8 @@ import jax
 from _common import out_path, write_json
 
 from gdmp_jax.demos import make_demo
-from gdmp_jax.hri import LoopConfig, loop_params, simulate
-from gdmp_jax.io import fit_model
+from gdmp_jax.loop import LoopConfig, loop_params, simulate
+from gdmp_jax.primitives.gdmp import fit_model
 from gdmp_jax.plots import plot_loop_traces
 from gdmp_jax.stability import margins
 

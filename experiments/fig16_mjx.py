@@ -34,10 +34,10 @@ import numpy as np
 from _common import out_path, write_json
 
 from gdmp_jax.demos import make_demo
-from gdmp_jax.hri import LoopConfig
-from gdmp_jax.io import fit_model
+from gdmp_jax.loop import LoopConfig
+from gdmp_jax.primitives.gdmp import fit_model
 from gdmp_jax.plots import plot_maps
-from gdmp_jax.robot.panda import PandaRobot, inverse_kinematics
+from gdmp_jax import robot as robots
 from gdmp_jax.stability import margins
 from gdmp_jax.sweep import margin_map, sweep_loops
 
@@ -113,8 +113,7 @@ def main() -> None:
 
     demo = make_demo("insertion")
     path = fit_model(demo.t, demo.y, 0.006).path
-    q0, _ = inverse_kinematics(np.asarray(path.start)[None])
-    robot = PandaRobot(DT, q0[0])
+    robot = robots.build("panda", path, dt=DT)
     start = time.perf_counter()
     gains, phases = frequency_response(robot, jnp.asarray(path.start), FREQUENCIES)
     identification_s = time.perf_counter() - start

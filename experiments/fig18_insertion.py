@@ -35,8 +35,9 @@ import numpy as np
 from _common import demonstration, out_path, write_json
 
 from gdmp_jax import primitives as P
+from gdmp_jax import robot as robots
 from gdmp_jax.guides import METHODS, guide
-from gdmp_jax.hri import LoopConfig, loop_params, simulate
+from gdmp_jax.loop import LoopConfig, loop_params, simulate
 
 HUMANS = ((300.0, 10.0), (800.0, 20.0), (2000.0, 30.0))
 SEEDS = (0, 1, 2)
@@ -56,7 +57,7 @@ def holes_around(goal, spacing):
 
 
 def fit_methods(t, y, delta):
-    return {name: P.get(name).fit(t, y, **({"delta": delta} if name == "gdmp" else {}))
+    return {name: P.fit(name, t, y, delta=delta)
             for name in METHODS if name != "gc"}
 
 
@@ -113,7 +114,7 @@ def main() -> None:
     ap.add_argument("--demo", help="demonstration file (default: the embedded insertion demonstration)")
     ap.add_argument("--delta", type=float, default=0.006)
     ap.add_argument("--out", default=out_path("fig18"))
-    ap.add_argument("--robot", default="ideal", choices=("ideal", "panda"))
+    ap.add_argument("--robot", default="ideal", choices=robots.NAMES)
     ap.add_argument("--holes", type=float, default=0.05, help="spacing of the 2x2 grid of holes [m]")
     ap.add_argument("--speed", type=float, default=0.1, help="speed of the human's intention [m/s]")
     ap.add_argument("--duration", type=float, default=14.0, help="time limit [s]")
@@ -126,12 +127,7 @@ def main() -> None:
     fitted = fit_methods(t, y, args.delta)
     path = fitted["gdmp"].path
     holes = holes_around(path.goal, args.holes)
-    robot = None
-    if args.robot == "panda":
-        from gdmp_jax.robot.panda import PandaRobot, inverse_kinematics
-
-        q0, _ = inverse_kinematics(np.asarray(path.start)[None])
-        robot = PandaRobot(1e-3, q0[0])
+    robot = None if args.robot == "ideal" else robots.build(args.robot, path, dt=1e-3)
     config = LoopConfig(duration=args.duration, record=True)
     methods, records, walls = {}, {}, {}
     for name in METHODS:

@@ -29,7 +29,7 @@ from _common import out_path, write_json
 from gdmp_jax import primitives as P
 from gdmp_jax.demos import make_demo
 from gdmp_jax.guides import guide
-from gdmp_jax.hri import LoopConfig, loop_params, simulate
+from gdmp_jax.loop import LoopConfig, loop_params, simulate
 from gdmp_jax.sampling import spatial_sampling
 
 METHODS = ("gc", "dmp", "gdmp")
@@ -58,7 +58,7 @@ def main() -> None:
     args = ap.parse_args()
     os.makedirs(args.out, exist_ok=True)
     demo = make_demo("welding", tremor=0.0)
-    fitted = {name: P.get(name).fit(demo.t, demo.y, **({"delta": 0.006} if name == "gdmp" else {}))
+    fitted = {name: P.fit(name, demo.t, demo.y, delta=0.006)
               for name in METHODS if name != "gc"}
     path = fitted["gdmp"].path
     fine = spatial_sampling(demo.t, demo.y, 1e-3, append_last=True)

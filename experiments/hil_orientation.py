@@ -22,12 +22,12 @@ import numpy as np
 from _common import out_path, write_json
 
 from gdmp_jax.demos import make_demo, with_orientation
-from gdmp_jax.hri import LoopConfig, loop_params, simulate
-from gdmp_jax.io import fit_model
+from gdmp_jax.loop import LoopConfig, loop_params, simulate
+from gdmp_jax.primitives.gdmp import fit_model
 from gdmp_jax.orientation import evaluate_orientation
 from gdmp_jax.path import evaluate
 from gdmp_jax.quaternion import to_matrix
-from gdmp_jax.robot.panda import PandaRobot, inverse_kinematics
+from gdmp_jax import robot as robots
 
 HUMANS = ((300.0, 10.0), (800.0, 20.0))
 SEEDS = (0, 1, 2)
@@ -46,14 +46,13 @@ def main() -> None:
     positions = evaluate(path, s, order=0)[0]
     turning = to_matrix(evaluate_orientation(model.orientation, s)[0])
     cases = {"varying": turning, "fixed": jnp.broadcast_to(turning[0], turning.shape)}
-    q0, _ = inverse_kinematics(path.start[None], rotation=turning[0])
     grid = np.array([(k, b, seed) for k, b in HUMANS for seed in SEEDS])
     params = loop_params(path, m=2.0, b=17.0, k_h=grid[:, 0], b_h=grid[:, 1], seed=grid[:, 2].astype(int),
                          speed=0.1, tremor=0.5)
     config = LoopConfig(duration=args.duration)
     result, walls = {}, {}
     for name, rotations in cases.items():
-        robot = PandaRobot(1e-3, q0[0], orientation=(positions, rotations))
+        robot = robots.build("panda", path, dt=1e-3, orientation=(positions, rotations))
         start = time.perf_counter()
         out = jax.block_until_ready(jax.jit(jax.vmap(lambda p, r=robot: simulate(path, p, config, robot=r)))(params))
         walls[name] = time.perf_counter() - start

@@ -15,8 +15,8 @@ import numpy as np
 from _common import out_path, write_json
 
 from gdmp_jax.demos import make_demo
-from gdmp_jax.hri import LoopConfig
-from gdmp_jax.io import fit_model
+from gdmp_jax.loop import LoopConfig
+from gdmp_jax.primitives.gdmp import fit_model
 from gdmp_jax.plots import save_figure, subplots
 from gdmp_jax.stability import margins
 from gdmp_jax.tuning import admittance_objective, grid_search, humans_by_delays, tune_admittance

@@ -14,19 +14,12 @@ _xla_flags.configure()
 
 from gdmp_jax.basis import RBFBasis, authors_basis, basis_functions  # noqa: E402
 from gdmp_jax.demos import Demonstration, make_demo  # noqa: E402
-from gdmp_jax.dmp import (  # noqa: E402
-    Gains,
-    SphereObstacles,
-    Trajectory,
-    default_gains,
-    obstacle_acceleration,
-    reference,
-    rollout,
-    scaling,
-)
 from gdmp_jax.path import FitQuality, GeometricPath, evaluate, fit_path, fit_quality  # noqa: E402
 from gdmp_jax.phase import Phase, clamp_phase, original_phase, phase_from_arrays  # noqa: E402
+from gdmp_jax.primitives import Trajectory  # noqa: E402
+from gdmp_jax.primitives.gdmp import SphereObstacles, obstacle_acceleration, reference, rollout  # noqa: E402
 from gdmp_jax.sampling import SpatialSamples, default_capacity, spatial_sampling, valid_mask  # noqa: E402
+from gdmp_jax.scaling import Gains, default_gains, scaling  # noqa: E402
 
 __version__ = "0.1.0"
 

@@ -9,11 +9,20 @@ Demonstrations
 
 Models
 ------
-A fitted primitive of any registered method (:mod:`gdmp_jax.primitives`) is saved as a NumPy
-``.npz`` archive: ``format``, ``method`` and one array per leaf of its parameters. For a GDMP
-those are the :class:`~gdmp_jax.path.GeometricPath`, the :class:`~gdmp_jax.sampling.SpatialSamples`
-(so the original timing law can be replayed), ``delta`` and, with joint data, the Panda joint
-path ``q*(s)`` (eq. 26). Arrays are stored as they are, so loading gives back the same bits.
+A fitted primitive of any method of the registry (:func:`gdmp_jax.primitives.names`: built in,
+installed or registered) is saved as a NumPy ``.npz`` archive: ``format``, ``method`` and one
+array per leaf of its parameters, under ``params/<field>/<field>...`` (``None`` fields left
+out). Loading rebuilds them by the fields of the method's :attr:`~gdmp_jax.primitives.Primitive.params_type`
+(a NamedTuple class; a field annotated with another NamedTuple class, optionally ``| None``, is
+nested, one annotated ``float`` a Python float, any other an array) and validates them with its
+:attr:`~gdmp_jax.primitives.Primitive.check_params`. For a GDMP the leaves are the
+:class:`~gdmp_jax.path.GeometricPath`, the :class:`~gdmp_jax.sampling.SpatialSamples` (so the
+original timing law can be replayed), ``delta`` and, with joint data, the Panda joint path
+``q*(s)`` (eq. 26). Arrays are stored as they are, so loading gives back the same bits.
+
+``GDMPModel``, ``fit_model``, ``with_joint_path`` and ``SPEED_BAND`` moved to
+:mod:`gdmp_jax.primitives.gdmp`; importing them from here still works, with a
+``DeprecationWarning``, for one release.
 """
 
 from __future__ import annotations
@@ -23,44 +32,35 @@ import types
 import typing
 import warnings
 import zipfile
-from typing import NamedTuple
+from typing import TYPE_CHECKING
 
 import jax.numpy as jnp
 import numpy as np
 
 from gdmp_jax._files import atomic_write
-from gdmp_jax.orientation import OrientationPath, fit_orientation
-from gdmp_jax.path import GeometricPath, fit_path
-from gdmp_jax.sampling import SpatialSamples, spatial_sampling
+from gdmp_jax.primitives import get
 
-__all__ = ["GDMPModel", "load_demo", "fit_model", "save_model", "load_model", "save_primitive", "load_primitive", "with_joint_path"]
+if TYPE_CHECKING:
+    from gdmp_jax.primitives.gdmp import GDMPModel
+
+__all__ = ["load_demo", "save_model", "load_model", "save_primitive", "load_primitive"]
 
 #: Version 2: every method's parameters under ``params/``, with ``method`` recorded.
 MODEL_FORMAT = 2
 
-#: The band of the fitted path's speed ``||y*'(s)||`` (1 for an exact arc-length path) outside
-#: which :func:`fit_model` warns: the fit then bends the arc length (too few or too many RBFs).
-SPEED_BAND = (0.5, 2.0)
+#: Names that moved to :mod:`gdmp_jax.primitives.gdmp` (deprecated here for one release).
+_MOVED = ("GDMPModel", "fit_model", "with_joint_path", "SPEED_BAND")
 
 
-class GDMPModel(NamedTuple):
-    """A fitted GDMP: its path, the spatial samples it was fitted to, ``delta``, optionally the
-    Panda joint path ``q*(s)`` (:func:`with_joint_path`) and, for a demonstration with
-    quaternion columns, the orientation path ``R*(s)`` (:mod:`gdmp_jax.orientation`)."""
+def __getattr__(name: str):
+    """PEP 562: the moved names, with a ``DeprecationWarning``."""
+    if name in _MOVED:
+        from gdmp_jax.primitives import gdmp
 
-    path: GeometricPath
-    samples: SpatialSamples
-    delta: float
-    joints: GeometricPath | None = None
-    orientation: OrientationPath | None = None
-
-
-def with_joint_path(model: GDMPModel) -> GDMPModel:
-    """``model`` with the Panda joint path ``q*(s)`` added (IK at the spatial samples, eq. 26,
-    following ``R*(s)`` when the model has an orientation)."""
-    from gdmp_jax.robot.panda import fit_joint_path
-
-    return model._replace(joints=fit_joint_path(model.samples, model.path, orientation=model.orientation))
+        warnings.warn(f"gdmp_jax.io.{name} moved to gdmp_jax.primitives.gdmp.{name}; the old path goes in the "
+                      f"next release", DeprecationWarning, stacklevel=2)
+        return getattr(gdmp, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def _split_columns(name: str, table: np.ndarray):
@@ -184,29 +184,6 @@ def load_demo(filename: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
     return _split_columns(name, table)
 
 
-def fit_model(t, y, delta: float, n_basis: int = 22, append_last: bool = False) -> GDMPModel:
-    """Spatial sampling (Alg. 1) of the position columns, then the path fit (eq. 10-11).
-
-    A 7-column ``y`` is position plus a quaternion, slerp-interpolated at the sample times;
-    the path is fitted to the positions and ``R*(s)`` to the quaternions
-    (:func:`gdmp_jax.orientation.fit_orientation`, the same ``n_basis``). A fit whose speed ``||y*'(s)||`` leaves
-    :data:`SPEED_BAND` gets a ``UserWarning`` with the numbers.
-    """
-    from gdmp_jax.path import fit_quality
-
-    y = np.asarray(y, dtype=float)
-    samples = spatial_sampling(t, y, delta, quaternion=y.shape[-1] == 7, append_last=append_last)
-    position = samples._replace(y=samples.y[..., :3])
-    path = fit_path(position, n_basis)
-    quality = fit_quality(path, position)
-    low, high = float(np.min(quality.speed_min)), float(np.max(quality.speed_max))
-    if low < SPEED_BAND[0] or high > SPEED_BAND[1]:
-        warnings.warn(f"the fitted path's speed ||y*'|| spans [{low:.3g}, {high:.3g}], outside {list(SPEED_BAND)} "
-                      f"(1 for an exact arc length): try another n_basis ({n_basis}) or delta ({delta:g})", stacklevel=2)
-    orientation = fit_orientation(samples, n_basis) if y.shape[-1] == 7 else None
-    return GDMPModel(path=path, samples=samples, delta=float(delta), orientation=orientation)
-
-
 def _to_arrays(prefix: str, value, out: dict) -> dict:
     """Flatten a NamedTuple of arrays (nested, ``None`` fields skipped) into ``{prefix/field: array}``."""
     if value is None:
@@ -220,7 +197,8 @@ def _to_arrays(prefix: str, value, out: dict) -> dict:
 
 
 def _from_arrays(prefix: str, kind, arrays: dict):
-    """Rebuild a value of type ``kind`` (a NamedTuple class, possibly optional) from ``arrays``."""
+    """Rebuild a value of type ``kind`` from ``arrays``: a NamedTuple class (possibly optional)
+    field by field, ``float`` a scalar, anything else (an array annotation, None) an array."""
     optional = typing.get_origin(kind) in (typing.Union, types.UnionType)
     if optional:
         kind = next(k for k in typing.get_args(kind) if k is not type(None))
@@ -228,7 +206,7 @@ def _from_arrays(prefix: str, kind, arrays: dict):
         if optional and not any(k.startswith(prefix + "/") for k in arrays):
             return None
         hints = typing.get_type_hints(kind)
-        return kind(**{name: _from_arrays(f"{prefix}/{name}", hints[name], arrays) for name in kind._fields})
+        return kind(**{name: _from_arrays(f"{prefix}/{name}", hints.get(name), arrays) for name in kind._fields})
     if prefix not in arrays:
         raise KeyError(prefix)
     value = arrays[prefix]
@@ -250,68 +228,14 @@ def _check_finite(prefix: str, value) -> None:
             raise ValueError(f"the fitted {key} holds non-finite values: the fit failed, nothing was written")
 
 
-def _check_path(prefix: str, path: GeometricPath) -> None:
-    """One RBF path: its shapes agree, ``n_basis >= 2``, widths and ``s_f`` > 0."""
-    n_basis, d = np.shape(path.weights)[-2:] if np.ndim(path.weights) == 2 else (0, 0)
-    shapes = {"weights": (np.shape(path.weights), (n_basis, d)), "basis/centres": (np.shape(path.basis.centres), (n_basis,)),
-              "basis/widths": (np.shape(path.basis.widths), (n_basis,)), "s_f": (np.shape(path.s_f), ()),
-              "start": (np.shape(path.start), (d,)), "goal": (np.shape(path.goal), (d,))}
-    for key, (got, want) in shapes.items():
-        if got != want or n_basis < 2:
-            raise ValueError(f"{prefix}/{key} has shape {got}, expected {want} with n_basis >= 2")
-    if np.any(np.asarray(path.basis.widths) <= 0) or float(path.s_f) <= 0:
-        raise ValueError(f"{prefix}: the RBF widths and s_f must be > 0")
-
-
-#: Scalar parameters of the baselines that must be > 0 (time constants, durations, gains).
-_POSITIVE_FIELDS = ("tau", "duration", "alpha", "beta", "alpha_x", "stiffness", "damping")
-
-
-def _check_baseline(params) -> None:
-    """A baseline's parameters: every RBF path sound, its time constants and gains > 0."""
-    for name in params._fields:
-        value = getattr(params, name)
-        if isinstance(value, GeometricPath):
-            _check_path(f"params/{name}", value)
-        elif name in _POSITIVE_FIELDS and np.any(np.asarray(value) <= 0):
-            raise ValueError(f"params/{name} must be > 0, got {np.asarray(value).ravel()[0]:g}")
-
-
-def _check_gdmp(model: GDMPModel) -> None:
-    """The structure of a GDMP model: shapes agree, widths > 0, samples increase in ``s`` and
-    ``t``, the joint and orientation paths (if any) are sound and ``q0`` is a unit quaternion."""
-    path, samples = model.path, model.samples
-    for prefix, sub in (("params/path", path), ("params/joints", model.joints),
-                        ("params/orientation/rotation", model.orientation and model.orientation.rotation)):
-        if sub is not None:
-            _check_path(prefix, sub)
-    if model.delta <= 0:
-        raise ValueError("params/delta must be > 0")
-    if model.orientation is not None:
-        q0 = np.asarray(model.orientation.q0)
-        if q0.shape != (4,) or abs(np.linalg.norm(q0) - 1) > 1e-9:
-            raise ValueError(f"params/orientation/q0 must be a unit quaternion (4,), got shape {q0.shape}")
-    if np.ndim(samples.count) != 0 or np.ndim(samples.s) != 1:
-        raise ValueError(f"params/samples: count must be a scalar and s 1-D, got shapes {np.shape(samples.count)}, "
-                         f"{np.shape(samples.s)}")
-    count, capacity = int(samples.count), np.shape(samples.s)[-1]
-    if np.shape(samples.t) != (capacity,) or np.shape(samples.y)[:1] != (capacity,) or not 2 <= count <= capacity:
-        raise ValueError(f"params/samples: inconsistent shapes s {np.shape(samples.s)}, t {np.shape(samples.t)}, "
-                         f"y {np.shape(samples.y)} for count {count}")
-    for key in ("s", "t"):
-        if np.any(np.diff(np.asarray(getattr(samples, key))[:count]) <= 0):
-            raise ValueError(f"params/samples/{key} must increase over the {count} samples")
-
-
 def save_primitive(filename: str | os.PathLike, method: str, params) -> None:
-    """Write the fitted ``params`` of a registered primitive to an ``.npz`` file.
+    """Write the fitted ``params`` of the method ``method`` (any of :func:`gdmp_jax.primitives.names`)
+    to an ``.npz`` file.
 
     The archive holds ``format`` (:data:`MODEL_FORMAT`), ``method`` and one array per leaf of
     ``params`` under ``params/<field>/...``; loading gives back the same bits. The file is
     written whole or not at all (:func:`gdmp_jax._files.atomic_write`).
     """
-    from gdmp_jax.primitives import get
-
     get(method)  # an unknown method is a ValueError naming the known ones
     _check_finite("params", params)
     arrays = {"format": np.array(MODEL_FORMAT), "method": np.array(method), **_to_arrays("params", params, {})}
@@ -327,11 +251,10 @@ def load_primitive(filename: str | os.PathLike):
     ValueError
         ``cannot read PATH: reason``: the file is missing, not an ``.npz`` archive (truncated,
         text, pickled objects), of another format version or an unknown method, lacks a field,
-        or holds a field of the wrong dtype or shape, non-finite values, or (GDMP) widths
-        <= 0 or samples whose ``s`` or ``t`` do not increase.
+        holds a field of the wrong dtype or non-finite values, or fails the method's
+        :attr:`~gdmp_jax.primitives.Primitive.check_params` (e.g. shapes that disagree, widths
+        <= 0, GDMP samples whose ``s`` or ``t`` do not increase).
     """
-    from gdmp_jax.primitives import get
-
     name = os.fspath(filename)
     _require_file(name)
     arrays = _load_npz(name)
@@ -344,11 +267,9 @@ def load_primitive(filename: str | os.PathLike):
         if "method" not in arrays or arrays["method"].dtype.kind != "U" or arrays["method"].ndim:
             raise ValueError("no 'method' field naming the primitive")
         method = str(arrays["method"])
-        params = _from_arrays("params", get(method).params_type, arrays)
-        if method == "gdmp":
-            _check_gdmp(params)
-        else:
-            _check_baseline(params)
+        primitive = get(method)
+        params = _from_arrays("params", primitive.params_type, arrays)
+        primitive.check_params(params)
     except KeyError as exc:
         raise ValueError(f"cannot read {name}: it lacks the field {exc.args[0]!r}") from None
     except ValueError as exc:

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import jax.numpy as jnp
 
-from gdmp_jax.min_time import Limits
+from gdmp_jax.min_time.limits import Limits
 from gdmp_jax.path import GeometricPath, evaluate
 
 __all__ = ["toppra_min_time", "ipopt_min_time"]

@@ -13,6 +13,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from gdmp_jax._files import atomic_write
+from gdmp_jax.min_time.limits import CONSTRAINTS
 from gdmp_jax.path import evaluate
 
 __all__ = ["equal_axes_3d", "plot_spatial_sampling", "plot_spatial_adaptation", "plot_maps",
@@ -205,8 +206,6 @@ def plot_constraint_ratios(result, filename, title: str = "normalised profiles")
     ``result`` is one :class:`~gdmp_jax.min_time.MinTimePhase`; groups that never exceed 1e-6
     (unset limits) are left out. The envelope at 1 shows a limit active at every instant.
     """
-    from gdmp_jax.min_time import CONSTRAINTS
-
     t, ratios = np.asarray(result.t), np.asarray(result.ratios)
     fig, ax = subplots(figsize=(8, 4.5))
     for k, name in enumerate(CONSTRAINTS):

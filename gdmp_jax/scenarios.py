@@ -10,10 +10,11 @@ from typing import NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
-from gdmp_jax.dmp import SphereObstacles, Trajectory, reference, rollout, scaling
-from gdmp_jax.io import GDMPModel
 from gdmp_jax.path import evaluate
 from gdmp_jax.phase import Phase, original_phase
+from gdmp_jax.primitives import Trajectory
+from gdmp_jax.primitives.gdmp import GDMPModel, SphereObstacles, reference, rollout
+from gdmp_jax.scaling import scaling
 
 __all__ = ["Adaptation", "spatial_adaptation", "obstacle_on_path"]
 

@@ -1,10 +1,11 @@
 """Grids of closed loops and margin maps (Fig. 12, 16): batched, sharded, with a progress bar.
 
-:func:`sweep_loops` runs the Cartesian product of parameter values through
-:func:`gdmp_jax.hri.simulate`, ``vmap``-ed and split over all local devices
-(:func:`gdmp_jax.sharding.shard_batch`), or on a GPU through the fused kernel of
-:mod:`gdmp_jax.fused_loop`, in chunks sized to the device's memory.
-Results come back as arrays shaped by the grid, in the order of the grid's keys.
+:func:`sweep_loops` checks the Cartesian product of parameter values once and runs it, in
+chunks sized to the device's memory, on an engine of :mod:`gdmp_jax.loop.engines`: the scan
+(:func:`gdmp_jax.loop.simulate`, ``vmap``-ed and split over all local devices by
+:func:`gdmp_jax.sharding.shard_batch`) or, on a GPU, the fused kernel
+(:func:`gdmp_jax.loop.fused_loops`). Results come back as arrays shaped by the grid, in the
+order of the grid's keys.
 """
 
 from __future__ import annotations
@@ -18,8 +19,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from gdmp_jax._files import atomic_write
-from gdmp_jax.fused_loop import fused_available, fused_loops
-from gdmp_jax.hri import LoopConfig, LoopMetrics, loop_params, simulate, validate_params
+from gdmp_jax.loop.engines import choose
+from gdmp_jax.loop.metrics import LoopMetrics
+from gdmp_jax.loop.params import LoopConfig, loop_params, validate_params
 from gdmp_jax.path import GeometricPath
 from gdmp_jax.sharding import shard_batch
 from gdmp_jax.stability import margins
@@ -29,9 +31,9 @@ __all__ = ["GRID_KEYS", "METRIC_NAMES", "HUMANS", "sweep_loops", "margin_map", "
 #: Eight arm endpoints (K_h [N/m], B_h [N s/m]) spanning relaxed to stiffened humans (facts.md §6).
 HUMANS = ((100.0, 5.0), (300.0, 10.0), (800.0, 20.0), (2000.0, 30.0), (200.0, 15.0), (500.0, 10.0), (1200.0, 25.0), (4000.0, 30.0))
 
-#: The loop parameters a grid may span (see :class:`gdmp_jax.hri.LoopParams`).
+#: The loop parameters a grid may span (see :class:`gdmp_jax.loop.LoopParams`).
 GRID_KEYS = ("m", "b", "t0", "tau", "k_h", "b_h", "speed", "s_start", "s_stop", "tremor", "wander", "seed")
-#: The scalar metrics a sweep returns (see :class:`gdmp_jax.hri.LoopMetrics`).
+#: The scalar metrics a sweep returns (see :class:`gdmp_jax.loop.LoopMetrics`).
 METRIC_NAMES = tuple(f for f in LoopMetrics._fields if f != "trajectory")
 
 
@@ -67,45 +69,6 @@ def _flat_grid(grid: Mapping[str, object]):
     return axes, flat, shape
 
 
-_RUNS: dict = {}
-
-
-def _batched_loops(path: GeometricPath, config: LoopConfig, robot, guide, engine: str):
-    """``params -> LoopMetrics`` over a batch of loops of ``path``, one function object per
-    ``(path, config, robot, guide, engine)``, so that a sweep that repeats traces and compiles once.
-
-    ``"scan"``: :func:`~gdmp_jax.hri.simulate` vmapped and sharded over the local devices. The
-    path stays a constant of the function (as an argument, XLA's GPU algebraic simplifier fails
-    on the float32 loop: docs/known-issues.md), so the cache holds the path it was built for and
-    checks identity; it keeps the last 16 functions. ``"fused"``:
-    :func:`~gdmp_jax.fused_loop.fused_loops` (its ``jit`` takes the path's table as an argument;
-    the grid is checked once, by the caller)."""
-    if engine == "fused":
-        return fused_loops(path, config)
-    key = (id(path), config, id(robot), id(guide))
-    entry = _RUNS.get(key)
-    if entry is None or entry[0] is not path or entry[1] is not robot or entry[2] is not guide:
-        loops = jax.vmap(lambda p: simulate(path, p, config, robot=robot, guide=guide)._replace(trajectory=None))
-        entry = _RUNS[key] = (path, robot, guide, lambda part: shard_batch(loops, part))
-        while len(_RUNS) > 16:
-            _RUNS.pop(next(iter(_RUNS)))
-    return entry[3]
-
-
-def _engine(engine: str, robot, guide, config: LoopConfig) -> str:
-    """The engine a sweep runs on: ``"auto"`` is the fused kernel on a GPU for the GDMP and the
-    ideal robot (it has no robot model, no other guide and no trajectories), else the scan."""
-    if engine not in ("auto", "scan", "fused"):
-        raise ValueError(f"engine must be 'auto', 'scan' or 'fused', got {engine!r}")
-    plain = robot is None and guide is None and not config.record
-    if engine == "fused" and not plain:
-        raise ValueError("engine='fused' runs the GDMP with the ideal robot, without trajectories: use engine='scan' "
-                         "for a robot model, another guide or LoopConfig(record=True)")
-    if engine == "auto":
-        return "fused" if fused_available() and plain else "scan"
-    return engine
-
-
 def _chunk_size(total: int, config: LoopConfig, robot=None) -> int:
     """Loops per device call: the whole grid on an accelerator when a quarter of its memory holds
     it (a loop carries its delay line and a few hundred numbers), else as many as fit; 4,096 on
@@ -139,18 +102,19 @@ def sweep_loops(
     grid : ``{name: 1-D values}`` over :data:`GRID_KEYS`, e.g. ``{"m": ..., "b": ..., "t0": ...}``;
         a key ``"k_h,b_h"`` with ``(n, 2)`` rows is one axis that sets both (e.g. :data:`HUMANS`).
     config : LoopConfig (static).
-    fixed : other :func:`~gdmp_jax.hri.loop_params` arguments shared by every loop (e.g. ``target``).
-    robot : robot model for :func:`~gdmp_jax.hri.simulate` (default: ideal/delay/low-pass tracking).
-    guide : ``LoopParams -> Guide`` for :func:`~gdmp_jax.hri.simulate`: another method of the
+    fixed : other :func:`~gdmp_jax.loop.loop_params` arguments shared by every loop (e.g. ``target``).
+    robot : robot model for :func:`~gdmp_jax.loop.simulate` (default: ideal/delay/low-pass tracking).
+    guide : ``LoopParams -> Guide`` for :func:`~gdmp_jax.loop.simulate`: another method of the
         comparison (:func:`gdmp_jax.guides.guide`); default the GDMP of ``path``.
     chunk : loops per device call (device memory stays O(chunk)); default the whole grid on a
         GPU/TPU when it fits in a quarter of the memory of the local devices, 4,096 on the CPU.
         Each chunk's metrics are copied into the result while the next chunk runs.
     progress : show a tqdm bar (one step per chunk).
-    engine : ``"scan"`` (:func:`~gdmp_jax.hri.simulate`, vmapped and sharded over the local
-        devices), ``"fused"`` (:func:`~gdmp_jax.fused_loop.fused_loops`: one kernel, the
-        GDMP with the ideal robot only) or ``"auto"``: fused on a GPU when ``robot`` and
-        ``guide`` are None, else scan.
+    engine : a name of :data:`gdmp_jax.loop.engines.NAMES`: ``"scan"`` (:func:`~gdmp_jax.loop.simulate`,
+        vmapped and sharded over the local devices), ``"fused"`` (:func:`~gdmp_jax.loop.fused_loops`:
+        one kernel, the GDMP with the ideal robot only), or ``"auto"``: the first engine that
+        supports the request and compiles here (fused on a GPU for the GDMP with the ideal
+        robot and no trajectories, else scan; :func:`gdmp_jax.loop.engines.choose`).
 
     Returns
     -------
@@ -164,7 +128,9 @@ def sweep_loops(
     chunk = _chunk_size(total, config, robot) if chunk is None else int(chunk)
     if chunk < 1:
         raise ValueError(f"chunk must be >= 1, got {chunk}")
-    run = _batched_loops(path, config, robot, guide, _engine(engine, robot, guide, config))
+    chosen = choose(engine, robot, guide, config, params.admittance.m.dtype)
+    loops = chosen.batched(path, config, robot, guide)
+    run = (lambda part: shard_batch(loops, part)) if chosen.shards else loops
     out = {"axes": axes, **{name: np.empty(total, dtype=bool if name == "finite" else params.admittance.m.dtype)
                             for name in METRIC_NAMES}}
     starts = range(0, total, chunk)

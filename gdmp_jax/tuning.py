@@ -9,11 +9,12 @@ an optimisation over a batch of humans, delays and tasks (domain randomisation):
             + w_margin  mean max(0, PM_floor - PM)^2 (phase margin of eq. 41 below the floor)
 
 ``(m, b) = exp(theta)`` stay positive; ``theta`` is optimised with optax (Adam). The gradient is
-``jax.grad`` through the ``lax.scan`` of :func:`gdmp_jax.hri.simulate` (reverse mode, the scan
-body rematerialised), with the pure-JAX robot by default. Through MJX (``robot=PandaRobot``)
-reverse mode works because the robot runs with the constraint solver off (free space, no
-joint-limit constraints; with the solver on, its while-loop cannot be reverse-differentiated);
-it agrees with finite differences but compiles and runs far slower, so it is not the default.
+``jax.grad`` through the ``lax.scan`` of :func:`gdmp_jax.loop.simulate` (reverse mode, the scan
+body rematerialised), with the pure-JAX robot by default. A robot must be differentiable (its
+``differentiable`` attribute): through MJX (``robot=PandaRobot``) reverse mode works with the
+constraint solver off (free space, no joint-limit constraints; with the solver on, its
+while-loop cannot be reverse-differentiated, and MuJoCo Warp has no reverse mode); it agrees
+with finite differences but compiles and runs far slower, so it is not the default.
 """
 
 from __future__ import annotations
@@ -25,7 +26,8 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from gdmp_jax.hri import Admittance, LoopConfig, LoopParams, loop_params, simulate, validate_params
+from gdmp_jax.loop.params import Admittance, LoopConfig, LoopParams, loop_params, validate_params
+from gdmp_jax.loop.scan import run
 from gdmp_jax.path import GeometricPath
 from gdmp_jax.sharding import spread_batch
 from gdmp_jax.stability import margins
@@ -60,7 +62,7 @@ def humans_by_delays(path: GeometricPath, humans, delays, **task) -> LoopParams:
     Parameters
     ----------
     humans : (H, 2) stiffness [N/m] and damping [N s/m]. delays : (D,) robot delays [s].
-    **task : further :func:`~gdmp_jax.hri.loop_params` arguments (speed, s_stop, tremor, ...).
+    **task : further :func:`~gdmp_jax.loop.loop_params` arguments (speed, s_stop, tremor, ...).
     """
     humans = np.asarray(humans, dtype=float).reshape(-1, 2)
     delays = np.asarray(delays, dtype=float).ravel()
@@ -76,19 +78,22 @@ def admittance_objective(
 
     Returns a pure function of ``log_mb (2,)`` that ``jit``, ``grad`` and ``vmap`` apply to. The
     batch is spread over all local devices (:func:`gdmp_jax.sharding.spread_batch`). ``robot``
-    is passed to :func:`~gdmp_jax.hri.simulate` (e.g. a :class:`~gdmp_jax.robot.panda.PandaRobot`).
+    is passed to :func:`~gdmp_jax.loop.simulate` (e.g. a :class:`~gdmp_jax.robot.panda.PandaRobot`)
+    and must be differentiable (``robot.differentiable``; robots without the attribute are taken to be).
+    The batch is checked here, once.
     """
     validate_params(batch, config)
-    if getattr(robot, "impl", "jax") != "jax" or getattr(robot, "joint_limits", False):
-        raise ValueError("gradients through the Panda need PandaRobot(impl='jax', joint_limits=False): MuJoCo Warp "
-                         "has no reverse mode, nor has MJX's constraint solver")
+    if not getattr(robot, "differentiable", True):
+        raise ValueError(f"robot {getattr(robot, 'name', type(robot).__name__)!r} is not differentiable: gradients "
+                         "through the Panda need PandaRobot(impl='jax', joint_limits=False): MuJoCo Warp has no "
+                         "reverse mode, nor has MJX's constraint solver")
 
     def objective(log_mb):
         m, b = jnp.exp(log_mb[0]), jnp.exp(log_mb[1])
         params, weight = spread_batch(batch)  # over all local devices
         adm = params.admittance
         params = params._replace(admittance=Admittance(m=jnp.full_like(adm.m, m), b=jnp.full_like(adm.b, b)))
-        out = jax.vmap(lambda p: simulate(path, p, config, robot=robot, remat=True))(params)
+        out = jax.vmap(lambda p: run(path, p, config, robot=robot, remat=True))(params)
         pm = margins(m, b, params.robot.t0, params.human.k_h, params.human.b_h).phase_margin
         shortfall = jnp.maximum(weights.pm_floor - jnp.where(jnp.isfinite(pm), pm, 180.0), 0.0)
         mean = lambda x: jnp.sum(weight * x) / jnp.sum(weight)  # noqa: E731

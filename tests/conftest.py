@@ -15,7 +15,7 @@ def insertion_demo():
 
 @pytest.fixture(scope="session")
 def insertion_model(insertion_demo):
-    from gdmp_jax.io import fit_model
+    from gdmp_jax.primitives.gdmp import fit_model
 
     return fit_model(insertion_demo.t, insertion_demo.y, 0.006)
 

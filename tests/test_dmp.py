@@ -3,7 +3,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from gdmp_jax.dmp import default_gains, reference, rollout, scaling
+from gdmp_jax.primitives.gdmp import reference, rollout
+from gdmp_jax.scaling import default_gains, scaling
 from gdmp_jax.phase import Phase, original_phase
 from gdmp_jax.scenarios import obstacle_on_path
 

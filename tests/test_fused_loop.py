@@ -1,4 +1,4 @@
-"""The fused closed-loop kernel (gdmp_jax.fused_loop) against the lax.scan loop (hri.simulate).
+"""The fused closed-loop kernel (gdmp_jax.loop.fused) against the lax.scan loop (gdmp_jax.loop.simulate).
 
 On the CPU the kernel runs in Pallas' interpreter: the same kernel body, the same arithmetic,
 so float64 results must equal the scan's to rounding (rtol 1e-10: both evaluate the same
@@ -11,8 +11,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from gdmp_jax.fused_loop import simulate_fused
-from gdmp_jax.hri import LoopConfig, loop_params, simulate
+from gdmp_jax.loop import simulate_fused
+from gdmp_jax.loop import LoopConfig, loop_params, simulate
 from gdmp_jax.sweep import METRIC_NAMES, sweep_loops
 
 CONFIG = LoopConfig(duration=0.8, window=0.2)

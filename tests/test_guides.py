@@ -7,7 +7,8 @@ import pytest
 
 from gdmp_jax import primitives as P
 from gdmp_jax.guides import METHODS, guide
-from gdmp_jax.hri import Guide, LoopConfig, loop_params, simulate
+from gdmp_jax.loop import LoopConfig, loop_params, simulate
+from gdmp_jax.primitives import Guide
 from gdmp_jax.primitives.timing import admittance
 
 CONFIG = LoopConfig(duration=9.0)

@@ -173,7 +173,7 @@ def test_a_summary_is_short_and_json_is_on_request(files, capsys):
 
 
 def test_fit_warns_when_the_speed_leaves_the_band(insertion_demo):
-    from gdmp_jax.io import fit_model
+    from gdmp_jax.primitives.gdmp import fit_model
 
     with pytest.warns(UserWarning, match=r"speed \|\|y\*'\|\| spans"):
         fit_model(insertion_demo.t, insertion_demo.y, 0.006, n_basis=100)
@@ -221,7 +221,7 @@ def test_a_failed_fit_is_not_saved(tmp_path, insertion_model):
 def test_the_sweep_flag_covers_every_metric(insertion_model):
     import jax
 
-    from gdmp_jax.hri import LoopConfig, LoopMetrics, loop_params, simulate
+    from gdmp_jax.loop import LoopConfig, LoopMetrics, loop_params, simulate
 
     # traced, so the host check of the target is skipped: one loop with a NaN target, one sound
     params = loop_params(insertion_model.path, m=2.0, b=17.0, t0=0.0, k_h=300.0, b_h=10.0,
@@ -248,12 +248,12 @@ def test_equal_axis_scales_in_3d():
 IMPORT_CHECK = """
 import matplotlib
 backend = matplotlib.get_backend()
-import gdmp_jax, gdmp_jax.plots, gdmp_jax.cli, gdmp_jax.hri, gdmp_jax.min_time, gdmp_jax.primitives
+import gdmp_jax, gdmp_jax.plots, gdmp_jax.cli, gdmp_jax.loop, gdmp_jax.min_time, gdmp_jax.primitives
 import jax
 assert not jax.config.jax_enable_x64, "x64 switched on"
 assert matplotlib.get_backend() == backend, "backend switched"
 demo = gdmp_jax.make_demo("insertion")
-from gdmp_jax.io import fit_model
+from gdmp_jax.primitives.gdmp import fit_model
 from gdmp_jax.min_time import limits, min_time_phase
 model = fit_model(demo.t, demo.y, 0.006)
 try:

@@ -3,7 +3,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from gdmp_jax.hri import LoopConfig, loop_params, simulate
+from gdmp_jax.loop import LoopConfig, loop_params, simulate
 from gdmp_jax.stability import margins
 
 N_RANDOM = 48
@@ -124,10 +124,10 @@ def test_bad_input(path, kwargs, config, match):
 
 
 def test_wander_is_bounded_by_its_amplitude_and_its_rate_is_its_derivative(insertion_model):
-    from gdmp_jax.hri import _wander_phases, wander_wave
+    from gdmp_jax.loop import wander_phases, wander_wave
 
     params = loop_params(insertion_model.path, wander=0.01, seed=3)
-    phases = _wander_phases(params.human, jnp.float64)
+    phases = wander_phases(params.human, jnp.float64)
     t = jnp.arange(0.0, 10.0, 1e-3)
     drift, rate = (0.01 * v for v in jax.vmap(lambda tk: wander_wave(phases, tk))(t))
     # two unit-peak sinusoids averaged per axis: |drift| <= wander, and it comes near it

@@ -2,7 +2,8 @@ import numpy as np
 import pytest
 from scipy.io import savemat
 
-from gdmp_jax.io import fit_model, load_demo, load_model, save_model
+from gdmp_jax.io import load_demo, load_model, save_model
+from gdmp_jax.primitives.gdmp import fit_model
 
 
 def test_csv_with_and_without_header_npy_and_mat(tmp_path, insertion_demo):

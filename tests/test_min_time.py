@@ -11,7 +11,8 @@ import pytest
 import jax
 import jax.numpy as jnp
 
-from gdmp_jax.min_time import Schedule, _minimise, limits, min_time_phase, phase_ratios
+from gdmp_jax.min_time import Schedule, limits, min_time_phase, phase_ratios
+from gdmp_jax.min_time.gradient import _minimise
 from gdmp_jax.path import fit_path
 from gdmp_jax.robot.panda import QDDOT_MAX, QDOT_MAX
 from gdmp_jax.sampling import spatial_sampling
@@ -124,7 +125,7 @@ def test_curved_task_path_with_box_limits_matches_toppra():
     toppra_min_time = pytest.importorskip("gdmp_jax.peers").toppra_min_time
     pytest.importorskip("toppra")
     from gdmp_jax.demos import make_demo
-    from gdmp_jax.io import fit_model
+    from gdmp_jax.primitives.gdmp import fit_model
 
     demo = make_demo("curve", seed=0)
     path = fit_model(demo.t, demo.y, 0.006).path

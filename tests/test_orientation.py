@@ -8,7 +8,8 @@ import pytest
 
 from gdmp_jax import quaternion as quat
 from gdmp_jax.demos import make_demo, with_orientation
-from gdmp_jax.io import fit_model, load_model, save_model
+from gdmp_jax.io import load_model, save_model
+from gdmp_jax.primitives.gdmp import fit_model
 from gdmp_jax.orientation import adapt, check_quaternion, evaluate_orientation, orientation_rollout
 from gdmp_jax.primitives import get, own_clock
 

@@ -5,7 +5,7 @@ import pytest
 
 mujoco = pytest.importorskip("mujoco")
 
-from gdmp_jax.hri import LoopConfig, loop_params, simulate  # noqa: E402
+from gdmp_jax.loop import LoopConfig, loop_params, simulate  # noqa: E402
 from gdmp_jax.robot.panda import MODEL_PATH, Q_MAX, Q_MIN, PandaRobot, inverse_kinematics, tcp_jacobian, tcp_pose  # noqa: E402
 
 
@@ -168,3 +168,31 @@ def test_gradients_refuse_warp_and_the_constraint_solver(insertion_model):
                              robot=PandaRobot(1e-3, q0[0], joint_limits=True))
     with pytest.raises(ValueError, match="impl must be"):
         PandaRobot(1e-3, q0[0], impl="cuda")
+
+
+def test_the_registry_builds_the_panda_as_the_sweep_and_the_experiments_did(insertion_model):
+    """``build("panda", path, dt=...)`` is the hand-made ``PandaRobot(dt, IK(path.start))`` of
+    ``gdmp sweep --robot panda`` and the experiments; with an orientation field the IK holds the
+    rotation of the field's point nearest the start (``hil_orientation``); ``start`` moves it."""
+    from gdmp_jax import quaternion as quat
+    from gdmp_jax import robot as robots
+    from gdmp_jax.path import evaluate
+
+    path = insertion_model.path
+    q0, _ = inverse_kinematics(path.start[None])
+    robot = robots.build("panda", path, dt=1e-3, impl="jax", joint_limits=True)
+    assert isinstance(robot, PandaRobot) and robot.joint_limits and robot.impl == "jax" and not robot.differentiable
+    np.testing.assert_array_equal(robot.q0, q0[0])
+    assert float(robot.model.opt.timestep) == 1e-3
+
+    positions = evaluate(path, jnp.linspace(0.0, float(path.s_f), 50), order=0)[0]
+    turned = quat.to_matrix(quat.multiply(quat.exp(jnp.array([0.0, 0.0, 0.2])), jnp.array([0.0, 1.0, 0.0, 0.0])))
+    rotations = jnp.broadcast_to(turned, (50, 3, 3))
+    q0, _ = inverse_kinematics(path.start[None], rotation=rotations[0])
+    robot = robots.build("panda", path, dt=1e-3, orientation=(positions, rotations))
+    np.testing.assert_array_equal(robot.q0, q0[0])
+    np.testing.assert_array_equal(robot.orientation[1], rotations)
+
+    start = path.start + jnp.array([0.0, 0.02, 0.0])
+    pos, _ = tcp_pose(robots.build("panda", path, dt=1e-3, start=start).q0)
+    np.testing.assert_allclose(pos, start, atol=1e-6)

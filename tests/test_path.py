@@ -107,7 +107,7 @@ def test_hermite_table_matches_the_path_and_its_next_derivative(seed):
     bound h^4 max|f^(4)| / 384 is ~2e-9 at 1,024 knots on 22 Gaussians), 1e-6 for the slope
     (the derivative of the interpolant is one order less accurate in h).
     """
-    from gdmp_jax.dmp import scaled_path, scaled_path_table
+    from gdmp_jax.scaling import scaled_path, scaled_path_table
     from gdmp_jax.hermite import hermite_table, interpolate
 
     rng = np.random.default_rng(seed)

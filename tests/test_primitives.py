@@ -230,3 +230,53 @@ def test_classical_dmp_equals_movement_primitives_with_its_conventions(insertion
     law = canonical(T, ft.alpha_z)._replace(init=lambda: jnp.exp(-ft.alpha_z * DT / T))
     ours = P.rollout(P.get("dmp"), params, law, len(y_peer), DT)
     np.testing.assert_allclose(ours.y, y_peer, atol=1e-7)
+
+
+def test_each_method_declares_its_options_checks_and_guide():
+    """The contract the command line and the loop read: options, their checks, the guide."""
+    defaults = {name: {o.dest: o.default for o in P.get(name).options} for name in P.NAMES}
+    assert defaults["gdmp"] == {"delta": None, "n_basis": 22, "append_last": False, "panda": False}
+    assert defaults["dmp"]["n_basis"] == 50 and defaults["rdmp"]["n_basis"] == 30
+    assert defaults["dmp_p"] == {"n_basis": 30, "duration": None, "v_max": np.inf, "a_max": np.inf}
+    with pytest.raises(ValueError, match="--delta is required for --method gdmp"):
+        P.get("gdmp").check_options(defaults["gdmp"])
+    with pytest.raises(ValueError, match="--n-basis must be >= 2, got 1"):
+        P.get("rdmp").check_options({"n_basis": 1})
+    assert [n for n in P.NAMES if P.get(n).uses_orientation] == ["gdmp"]
+    assert [n for n in P.NAMES if P.get(n).guide is None] == ["tcdmp", "dmp_p"]
+
+
+def test_integrators_are_objects_and_their_names_aliases(fitted):
+    prim, params = P.get("rdmp"), fitted["rdmp"]
+    law, n = P.own_clock(prim, params, dt=DT)
+    for name, obj in (("rk4", P.RK4), ("euler", P.SemiImplicitEuler)):
+        by_name, by_object = (P.rollout(prim, params, law, n, DT, method=m).y for m in (name, obj))
+        np.testing.assert_array_equal(by_name, by_object)
+    with pytest.raises(ValueError, match="method must be 'rk4' or 'euler'"):
+        P.rollout(prim, params, law, n, DT, method="midpoint")
+
+
+def test_moved_names_warn_from_their_old_homes():
+    import gdmp_jax.dmp
+    import gdmp_jax.io
+    from gdmp_jax.primitives import gdmp
+    from gdmp_jax.scaling import scaling
+
+    for module, name, new in ((gdmp_jax.dmp, "rollout", gdmp.rollout), (gdmp_jax.dmp, "scaling", scaling),
+                              (gdmp_jax.dmp, "Trajectory", P.Trajectory), (gdmp_jax.io, "GDMPModel", gdmp.GDMPModel),
+                              (gdmp_jax.io, "fit_model", gdmp.fit_model)):
+        with pytest.warns(DeprecationWarning, match=f"{name} moved"):
+            assert getattr(module, name) is new
+    with pytest.raises(AttributeError):
+        gdmp_jax.dmp.nothing  # noqa: B018
+
+
+@pytest.mark.parametrize("name", ["gdmp", "dmp", "aldmp"])
+def test_fit_by_name_takes_the_settings_each_method_declares(name, insertion_demo):
+    """``P.fit(name, t, y, delta=...)`` is the method's own fit with its declared options (``delta``
+    only for the GDMP), bit for bit; the settings a method does not declare are ignored."""
+    t, y = insertion_demo.t, insertion_demo.y
+    own = P.get(name).fit(t, y, **({"delta": 0.006} if name == "gdmp" else {}))
+    by_name = P.fit(name, t, y, delta=0.006, not_an_option=1)
+    for a, b in zip(jax.tree.leaves(own), jax.tree.leaves(by_name)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))

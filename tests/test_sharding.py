@@ -16,8 +16,8 @@ import json
 import gdmp_jax, jax, jax.numpy as jnp, numpy as np
 jax.config.update("jax_enable_x64", True)
 from gdmp_jax.demos import make_demo
-from gdmp_jax.dmp import rollout
-from gdmp_jax.io import fit_model
+from gdmp_jax.primitives.gdmp import rollout
+from gdmp_jax.primitives.gdmp import fit_model
 from gdmp_jax.phase import Phase
 from gdmp_jax.sharding import shard_batch
 
@@ -62,8 +62,8 @@ import json
 import gdmp_jax, jax, jax.numpy as jnp
 jax.config.update("jax_enable_x64", True)
 from gdmp_jax.demos import make_demo
-from gdmp_jax.hri import LoopConfig, loop_params
-from gdmp_jax.io import fit_model
+from gdmp_jax.loop import LoopConfig, loop_params
+from gdmp_jax.primitives.gdmp import fit_model
 from gdmp_jax.sweep import sweep_loops
 from gdmp_jax.tuning import admittance_objective
 

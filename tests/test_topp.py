@@ -1,4 +1,4 @@
-"""The exact second-order minimum time (gdmp_jax.topp) against closed forms, TOPP-RA and
+"""The exact second-order minimum time (gdmp_jax.min_time.topp) against closed forms, TOPP-RA and
 finite differences, and through min_time_phase(method=...)."""
 
 import jax
@@ -8,10 +8,10 @@ import pytest
 from conftest import s_curve_duration
 
 from gdmp_jax.basis import authors_basis
-from gdmp_jax.min_time import limits, min_time_phase
+from gdmp_jax.min_time import limits, min_time_phase, phase_ratios
 from gdmp_jax.path import GeometricPath
 from gdmp_jax.robot.panda import QDDOT_MAX, QDOT_MAX
-from gdmp_jax.topp import topp
+from gdmp_jax.min_time.topp import sample_uniform, topp
 
 
 def straight_line(length, d=3):
@@ -64,16 +64,12 @@ def test_task_norms_match_the_gradient_solver_and_hold_on_a_finer_grid(insertion
     (which is 0.3-0.5 % above the optimum at 512 cells) and within 1 % of it; rebuilt on a grid
     16x finer than the output, the norms exceed the limits by at most 0.5 % (collocation holds
     them at the grid points; between them the excess is first order in the grid step)."""
-    from gdmp_jax.min_time import phase_ratios
-
     path = insertion_model.path
     lim = limits(task_v=0.3, task_a=1.0)
     exact = min_time_phase(path, lim, method="exact", n_intervals=4000)
     gradient = min_time_phase(path, lim, method="gradient")
     assert float(exact.T_f) <= float(gradient.T_f) * (1 + 1e-4)
     assert float(exact.T_f) > 0.99 * float(gradient.T_f)
-    from gdmp_jax.topp import sample_uniform
-
     solution = topp(path, lim, n_intervals=4000, active=("task_v", "task_a"))
     t, s, _, _ = sample_uniform(solution, 16 * len(exact.t))  # s(t) is exactly quadratic per interval
     ratios = phase_ratios(t, s, path, lim)
@@ -133,3 +129,15 @@ def test_gradients_of_the_duration_match_finite_differences(insertion_model, ins
         fd = (shifted(1) - shifted(-1)) / (2 * h)
         analytic = float(jnp.sum(grads[k] * direction))
         assert np.isfinite(analytic) and abs(analytic - fd) <= 1e-4 * abs(fd) + 1e-9
+
+
+def test_the_old_module_path_still_works_and_warns():
+    """``gdmp_jax.topp`` serves the same objects as :mod:`gdmp_jax.min_time.topp` for one release."""
+    import gdmp_jax.topp as old
+    from gdmp_jax.min_time import topp as new
+
+    for name in new.__all__:
+        with pytest.warns(DeprecationWarning, match=f"gdmp_jax.min_time.topp.{name}"):
+            assert getattr(old, name) is getattr(new, name)
+    with pytest.raises(AttributeError):
+        old.no_such_name  # noqa: B018

@@ -3,7 +3,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from gdmp_jax.hri import LoopConfig, loop_params
+from gdmp_jax.loop import LoopConfig, loop_params
 from gdmp_jax.tuning import admittance_objective, minimise_log, tune_admittance
 
 

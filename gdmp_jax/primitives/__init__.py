@@ -20,11 +20,21 @@ Example::
     traj = P.reproduce(prim, params, goal=params.path.goal + 0.05)
 
 See :mod:`gdmp_jax.primitives._base` for the contracts and the transformation system.
+
+Methods from outside the package
+--------------------------------
+An installed distribution that declares an entry point in the group ``gdmp_jax.primitives``
+(``NAME = "module:factory"``, the factory returning a :class:`Primitive`) is a method like the
+built-in ones: ``gdmp fit --method NAME``, its model file, ``gdmp reproduce`` and, with a
+:attr:`Primitive.guide`, the co-manipulation loop. The entry points are loaded on the first
+call of :func:`names` or of :func:`get` with a name that is not built in. :func:`register`
+does the same in code.
 """
 
 from __future__ import annotations
 
 import warnings
+from importlib.metadata import entry_points
 
 import jax
 import jax.numpy as jnp
@@ -44,9 +54,11 @@ from gdmp_jax.primitives._base import (
     acceleration,
     check_resolved,
     phase_state,
-    rollout,
     step_count,
 )
+from gdmp_jax.primitives._guide import Guide, GuideSettings
+from gdmp_jax.primitives._integrators import RK4, Integrator, SemiImplicitEuler
+from gdmp_jax.primitives._rollout import rollout
 from gdmp_jax.primitives.aldmp import aldmp_primitive
 from gdmp_jax.primitives.classical import classical_primitives
 from gdmp_jax.primitives.dmp_p import dmp_p_primitive
@@ -68,25 +80,112 @@ __all__ = [
     "phase_state",
     "step_count",
     "rollout",
+    "Guide",
+    "GuideSettings",
+    "Integrator",
+    "RK4",
+    "SemiImplicitEuler",
     "REGISTRY",
     "NAMES",
+    "ENTRY_POINT_GROUP",
+    "fit",
     "get",
+    "names",
+    "register",
     "own_clock",
     "reproduce",
 ]
 
+#: The built-in primitives by name.
 REGISTRY: dict[str, Primitive] = {
     p.name: p for p in (gdmp_primitive(), *classical_primitives(), rdmp_primitive(), dmp_p_primitive(), aldmp_primitive())
 }
-#: Registered names, in the order of the table above.
+#: Built-in names, in the order of the table above.
 NAMES = tuple(REGISTRY)
+#: The entry-point group of primitives from installed distributions.
+ENTRY_POINT_GROUP = "gdmp_jax.primitives"
+
+_installed: dict[str, Primitive] | None = None  # loaded on first use
+_registered: dict[str, Primitive] = {}
+
+
+def _load(entry) -> Primitive | None:
+    """The primitive of one entry point, named as the entry point; a warning and None if it fails."""
+    try:
+        primitive = entry.load()()
+        if not isinstance(primitive, Primitive):
+            raise TypeError(f"its factory returned a {type(primitive).__name__}, not a Primitive")
+    except Exception as exc:  # a broken plugin must not break the built-in methods
+        warnings.warn(f"the method {entry.name!r} of entry point {entry.value!r} could not be loaded: {exc}",
+                      stacklevel=3)
+        return None
+    return primitive._replace(name=entry.name)
+
+
+def _entry_points() -> dict[str, Primitive]:
+    """The primitives of the installed entry points (group :data:`ENTRY_POINT_GROUP`), loaded once."""
+    global _installed
+    if _installed is None:
+        found = {}
+        for entry in entry_points(group=ENTRY_POINT_GROUP):
+            if entry.name in REGISTRY or entry.name in found:
+                warnings.warn(f"the entry point {entry.name!r} ({entry.value}) is ignored: the name is taken",
+                              stacklevel=3)
+                continue
+            primitive = _load(entry)
+            if primitive is not None:
+                found[entry.name] = primitive
+        _installed = found
+    return _installed
+
+
+def register(name: str, primitive: Primitive) -> Primitive:
+    """Make ``primitive`` the method ``name`` (its ``name`` field set to it), as an entry point does.
+
+    Registering a name again replaces the earlier registration; a built-in or installed name is
+    a ``ValueError``. Returns the registered primitive.
+    """
+    if not isinstance(primitive, Primitive):
+        raise TypeError(f"register needs a Primitive, got {type(primitive).__name__}")
+    if name in REGISTRY or name in _entry_points():
+        raise ValueError(f"the method name {name!r} is taken (built in or installed)")
+    _registered[name] = primitive._replace(name=name)
+    return _registered[name]
+
+
+def names() -> tuple[str, ...]:
+    """Every method: the built-in ones (:data:`NAMES`), then the installed, then the registered."""
+    return NAMES + tuple(_entry_points()) + tuple(_registered)
 
 
 def get(name: str) -> Primitive:
-    """The registered primitive ``name``; ``ValueError`` listing the known names otherwise."""
-    if name not in REGISTRY:
-        raise ValueError(f"unknown method {name!r}: choose one of {', '.join(NAMES)}")
-    return REGISTRY[name]
+    """The primitive ``name`` (built in, installed or registered); ``ValueError`` listing the known names otherwise."""
+    if name in REGISTRY:
+        return REGISTRY[name]
+    found = _entry_points().get(name) or _registered.get(name)
+    if found is None:
+        raise ValueError(f"unknown method {name!r}: choose one of {', '.join(names())}")
+    return found
+
+
+def fit(name: str, t, y, **settings):
+    """Fit method ``name`` with those of ``settings`` that it declares (:attr:`Primitive.options`),
+    the rest at its defaults: one ``settings`` serves every method of a comparison.
+
+    Parameters
+    ----------
+    name : a method (:func:`names`). t : (n,) time [s]. y : (n, 3) positions, or (n, 7) with
+        quaternions (only a primitive with ``uses_orientation`` reads them).
+    settings : keyword options by ``dest`` (e.g. ``delta=0.006``); unknown ones are ignored.
+
+    Returns
+    -------
+    The method's fitted parameters.
+    """
+    primitive = get(name)
+    options = primitive.check_options({o.dest: settings.get(o.dest, o.default) for o in primitive.options})
+    y = jnp.asarray(y) if primitive.uses_orientation else jnp.asarray(y)[..., :3]
+    return primitive.fit(t, y, **options)
 
 
 def _backwards(law: TimingLaw, n_points: int) -> TimingLaw:

@@ -18,7 +18,8 @@ The transformation system is written once, in the error form of eq. (31)::
   ``y_ref'' = f(x) / tau^2``, ``K = a b / tau^2`` and ``D = a / tau + tau' / tau`` (from
   ``y' = z / tau``, ``y'' = (h - tau' z) / tau^2``).
 
-:func:`rollout` integrates it along any timing law as one ``lax.scan``.
+:func:`~gdmp_jax.primitives.rollout` (:mod:`~gdmp_jax.primitives._rollout`) integrates it along
+any timing law as one ``lax.scan``.
 """
 
 from __future__ import annotations
@@ -30,7 +31,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from gdmp_jax import _validation
+from gdmp_jax._options import Option
 from gdmp_jax._validation import MAX_STEPS, step_count  # noqa: F401  (re-exported)
+from gdmp_jax.primitives._checks import finite_leaves
 
 __all__ = [
     "PhaseState",
@@ -42,7 +45,6 @@ __all__ = [
     "Trajectory",
     "phase_state",
     "acceleration",
-    "rollout",
 ]
 
 
@@ -128,6 +130,14 @@ class TimingLaw(NamedTuple):
     table: PhaseState | None = None
 
 
+def _no_checks(options: dict) -> dict:
+    return options
+
+
+def _no_summary(params) -> dict:
+    return {}
+
+
 class Primitive(NamedTuple):
     """A DMP variant behind one interface (see the module docstring).
 
@@ -144,7 +154,20 @@ class Primitive(NamedTuple):
     demonstrated : ``params -> Task``, the demonstrated start and goal.
     check_task : ``(params, task) -> None``: host-side checks (``ValueError``).
     reversible : whether a timing law may drive the phase backwards.
-    params_type : the NamedTuple class of ``params`` (model files rebuild it by its fields).
+    params_type : the NamedTuple class of ``params`` (model files rebuild it by its fields,
+        :mod:`gdmp_jax.io`).
+    options : the :class:`~gdmp_jax._options.Option` values of ``gdmp fit --method NAME``; each
+        ``dest`` is a keyword of ``fit``.
+    check_options : ``{dest: value} -> {dest: value}``: cross-checks and fills the options (the
+        given values, the others at their Option's default); ``ValueError`` naming the flag.
+    uses_orientation : ``fit`` takes the demonstration's (N, 7) columns (position, quaternion)
+        instead of ``y[:, :3]``.
+    check_params : ``params -> None``: validates parameters read from a model file
+        (``ValueError``); default every floating leaf finite.
+    describe : ``params -> dict``: extra entries of the ``gdmp fit`` summary.
+    guide : ``(params, Task, GuideSettings) -> (LoopParams -> Guide | None)``, the method's
+        co-manipulation guide (:mod:`gdmp_jax.guides`; a ``None`` guide is the loop's own
+        default); None: the method cannot guide a hand.
     """
 
     name: str
@@ -155,6 +178,12 @@ class Primitive(NamedTuple):
     check_task: Callable
     reversible: bool
     params_type: type
+    options: tuple[Option, ...] = ()
+    check_options: Callable[[dict], dict] = _no_checks
+    uses_orientation: bool = False
+    check_params: Callable[[Any], None] = finite_leaves
+    describe: Callable[[Any], dict] = _no_summary
+    guide: Callable | None = None
 
 
 def check_resolved(ref: Reference, dt: float) -> None:
@@ -192,137 +221,3 @@ def acceleration(ref: Reference, y, ydot, force=0.0):
         (the human ``F_h`` of eq. 28 per unit mass, plus any coupling term).
     """
     return ref.yddot + ref.damping * (ref.ydot - ydot) + ref.stiffness * (ref.y - y) + force
-
-
-def _midpoint(a, b):
-    return jax.tree.map(lambda u, v: 0.5 * (u + v), a, b)
-
-
-def rollout(
-    primitive: Primitive,
-    params,
-    law: TimingLaw,
-    n_points: int,
-    dt,
-    task: Task | None = None,
-    *,
-    force=None,
-    coupling: Callable | None = None,
-    method: str = "rk4",
-    final_only: bool = False,
-    unroll: int = 1,
-    initial=None,
-) -> Trajectory:
-    """Integrate the transformation system (31) of ``primitive`` along ``law``, one ``lax.scan``.
-
-    The timing law advances first over each step (it reads the state at the step's start);
-    with ``"rk4"`` the transformation system is then integrated by classical Runge-Kutta with
-    the phase at the step's start and end and their mean at the half step (exact for a phase
-    linear over the step, O(dt^2) otherwise). ``"euler"`` is semi-implicit Euler (velocity
-    first, then position) with the phase at the step's start.
-
-    Parameters
-    ----------
-    primitive, params : the primitive and its fitted parameters.
-    law : TimingLaw. n_points : number of time points (``n_points - 1`` steps). dt : step [s].
-    task : Task; default the demonstrated one.
-    force : optional (n_points, d) external force per unit mass at the time points.
-    coupling : optional ``y (d,) -> (d,)`` acceleration (e.g. obstacles, Fig. 3c).
-    final_only : return only the final point (arrays ``(1,)`` and ``(1, d)``).
-    unroll : loop unrolling of the scan (speed only).
-    initial : (d,) ``y(0)``; default ``task.start``.
-
-    Returns
-    -------
-    Trajectory starting at ``y(0) = initial``, ``y'(0) = y_ref'(0)``.
-    """
-    if method not in ("rk4", "euler"):
-        raise ValueError(f"method must be 'rk4' or 'euler', got {method!r}")
-    n_points = int(n_points)
-    if n_points < 2:
-        raise ValueError(f"n_points must be >= 2, got {n_points}")
-    task = primitive.demonstrated(params) if task is None else Task(jnp.asarray(task.start), jnp.asarray(task.goal))
-    primitive.check_task(params, task)
-    reference = lambda ph: primitive.reference(params, ph, task)  # noqa: E731
-    d = task.start.shape[-1]
-    dtype = task.start.dtype
-    dt = jnp.asarray(dt, dtype)
-    couple = (lambda y: 0.0) if coupling is None else coupling  # noqa: E731
-    steps = jnp.arange(n_points - 1)
-    if force is None:
-        forces = (jnp.zeros((n_points - 1, 0), dtype),) * 2  # no force: a term of zero width, added as 0
-        at = lambda f: 0.0 if f.shape[-1] == 0 else f  # noqa: E731
-    else:
-        force = jnp.asarray(force, dtype)
-        forces, at = (force[:-1], force[1:]), (lambda f: f)  # noqa: E731
-    zero_force = jnp.zeros(d, dtype)
-
-    def accel(ref, y, ydot, f):
-        return acceleration(ref, y, ydot, at(f) + couple(y))
-
-    state0 = law.init()
-    phase0 = law.phase(state0)
-    ref0 = reference(phase0)
-    y0, ydot0 = (task.start if initial is None else jnp.asarray(initial, dtype)), ref0.ydot
-
-    if law.table is not None:  # open loop: the phases are scanned over, not stepped
-        def column(v):
-            v = jnp.asarray(v, dtype)
-            return jnp.broadcast_to(v if v.ndim == 0 else v[:n_points], (n_points,))
-
-        tab = jax.tree.map(column, law.table)
-        xs = (jax.tree.map(lambda v: v[:-1], tab), jax.tree.map(lambda v: v[1:], tab), *forces)
-
-        def advance(state, k, y, ydot, ref, x):
-            return state, x[1]
-    else:
-        xs = (steps, steps, *forces)
-
-        def advance(state, k, y, ydot, ref, x):
-            f = zero_force + at(x[2])
-            new_state = law.step(state, LawInputs(t=k * dt, y=y, ydot=ydot, reference=ref, force=f), dt)
-            return new_state, law.phase(new_state)
-
-    if method == "euler":
-
-        def step(carry, x):
-            y, ydot, state, ph0, k = carry
-            ref = reference(ph0)
-            new_ydot = ydot + dt * accel(ref, y, ydot, x[2])
-            new_y = y + dt * new_ydot
-            new_state, ph1 = advance(state, k, y, ydot, ref, x)
-            out = None if final_only else (new_y, new_ydot, ph1)
-            return (new_y, new_ydot, new_state, ph1, k + 1), out
-    else:
-
-        def step(carry, x):
-            y, ydot, state, ph0, k, ref0_ = carry
-            new_state, ph1 = advance(state, k, y, ydot, ref0_, x)
-            refm, ref1 = reference(_midpoint(ph0, ph1)), reference(ph1)
-            f0, f1 = x[2], x[3]
-            fm = 0.5 * (f0 + f1)
-            k1v, k1a = ydot, accel(ref0_, y, ydot, f0)
-            k2v, k2a = ydot + 0.5 * dt * k1a, accel(refm, y + 0.5 * dt * k1v, ydot + 0.5 * dt * k1a, fm)
-            k3v, k3a = ydot + 0.5 * dt * k2a, accel(refm, y + 0.5 * dt * k2v, ydot + 0.5 * dt * k2a, fm)
-            k4v, k4a = ydot + dt * k3a, accel(ref1, y + dt * k3v, ydot + dt * k3a, f1)
-            new_y = y + dt / 6.0 * (k1v + 2 * k2v + 2 * k3v + k4v)
-            new_ydot = ydot + dt / 6.0 * (k1a + 2 * k2a + 2 * k3a + k4a)
-            out = None if final_only else (new_y, new_ydot, ph1)
-            return (new_y, new_ydot, new_state, ph1, k + 1, ref1), out
-
-    carry0 = (y0, ydot0, state0, phase0, jnp.int32(0)) + ((ref0,) if method == "rk4" else ())
-    final, history = jax.lax.scan(step, carry0, xs, unroll=unroll)
-    last_force = jnp.zeros((1, 0), dtype) if force is None else force[-1:]
-    if final_only:
-        phases = jax.tree.map(lambda v: v[None], final[3])
-        y, ydot, t = final[0][None], final[1][None], (n_points - 1) * dt * jnp.ones(1, dtype)
-        all_forces = last_force
-    else:
-        phases = jax.tree.map(lambda a, h: jnp.concatenate([a[None], h]), phase0, history[2])
-        y = jnp.concatenate([y0[None], history[0]])
-        ydot = jnp.concatenate([ydot0[None], history[1]])
-        t = dt * jnp.arange(n_points, dtype=dtype)
-        all_forces = jnp.zeros((n_points, 0), dtype) if force is None else force
-    refs = jax.vmap(reference)(phases)
-    yddot = jax.vmap(accel)(refs, y, ydot, all_forces)
-    return Trajectory(t=t, y=y, ydot=ydot, yddot=yddot, x=phases.x)

@@ -10,9 +10,10 @@ from typing import Callable, NamedTuple
 
 import jax
 
-from gdmp_jax.primitives._base import PhaseState, Reference, TimingLaw
+from gdmp_jax.primitives._base import PhaseState, Reference, Task, TimingLaw
+from gdmp_jax.primitives.timing import admittance
 
-__all__ = ["Guide"]
+__all__ = ["Guide", "GuideSettings", "admittance_guide"]
 
 
 class Guide(NamedTuple):
@@ -37,3 +38,34 @@ class Guide(NamedTuple):
     x_end: jax.Array
     initial: jax.Array | None = None
     force_gain: float = 1.0
+
+
+class GuideSettings(NamedTuple):
+    """Settings of the guides of :mod:`gdmp_jax.guides`.
+
+    Attributes
+    ----------
+    force_scale : SSDMP's ``F_0`` [N]. nu_max : SSDMP's largest speed factor.
+    gc_damping : gravity compensation's damping per unit mass [1/s].
+    """
+
+    force_scale: float = 10.0
+    nu_max: float = 3.0
+    gc_damping: float = 10.0
+
+
+def admittance_guide(reference: Callable) -> Callable:
+    """The :attr:`~gdmp_jax.primitives.Primitive.guide` of a primitive over ``params.path``: its
+    phase by the admittance (27) of the loop's ``m`` and ``b``, from 0 to ``params.path.s_f``.
+
+    Parameters
+    ----------
+    reference : the primitive's ``(params, PhaseState, Task) -> Reference``.
+    """
+
+    def guide(params, task: Task, settings: GuideSettings):
+        x_end = params.path.s_f
+        at = lambda phase: reference(params, phase, task)  # noqa: E731
+        return lambda loop: Guide(reference=at, law=admittance(loop.admittance.m, loop.admittance.b, x_end), x_end=x_end)
+
+    return guide

@@ -20,10 +20,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from gdmp_jax._options import Option
 from gdmp_jax.basis import uniform_basis
 from gdmp_jax.path import GeometricPath, fit_path
 from gdmp_jax.primitives._base import Primitive
-from gdmp_jax.primitives.classical import smoothed_demo
+from gdmp_jax.primitives._checks import check_fields, check_n_basis
+from gdmp_jax.primitives._demo import smoothed_demo
+from gdmp_jax.primitives._guide import admittance_guide
 from gdmp_jax.primitives.gdmp import check_path_task, path_reference, path_task, stretched_law
 from gdmp_jax.sampling import SpatialSamples
 from gdmp_jax.scaling import default_gains
@@ -102,8 +105,13 @@ def fit_aldmp(t, y, n_basis: int = 30, speed_threshold: float | None = None, min
                        alpha=gains.alpha[0], beta=gains.beta[0])
 
 
+def _reference(p: ALDMPParams, phase, task):
+    return path_reference(p.path, phase, task, p.alpha * p.beta, p.alpha)
+
+
 def aldmp_primitive() -> Primitive:
-    """The registry entry ``aldmp``; its clock replays the demonstrated ``lambda(t)``."""
+    """The registry entry ``aldmp``; its clock replays the demonstrated ``lambda(t)``, its guide
+    is the admittance (27) on ``lambda``."""
 
     def clock(p, task, dt, duration=None, settle: float = 0.0):
         return stretched_law(np.asarray(p.t), np.asarray(p.lam), float(np.asarray(p.t)[-1]), dt, duration, settle,
@@ -112,10 +120,14 @@ def aldmp_primitive() -> Primitive:
     return Primitive(
         name="aldmp",
         fit=fit_aldmp,
-        reference=lambda p, phase, task: path_reference(p.path, phase, task, p.alpha * p.beta, p.alpha),
+        reference=_reference,
         clock=clock,
         demonstrated=lambda p: path_task(p.path),
         check_task=lambda p, task: check_path_task(p.path, task),
         reversible=True,
         params_type=ALDMPParams,
+        options=(Option("--n-basis", "n_basis", int, default=30, help="number of RBFs"),),
+        check_options=check_n_basis,
+        check_params=lambda params: check_fields(params, ("alpha", "beta")),
+        guide=admittance_guide(_reference),
     )

@@ -23,7 +23,6 @@ phase is a decaying canonical variable.
 
 from __future__ import annotations
 
-import math
 from typing import NamedTuple
 
 import jax
@@ -31,13 +30,18 @@ import jax.numpy as jnp
 import numpy as np
 
 from gdmp_jax import _validation
-from gdmp_jax.phase import _gaussian_kernels
+from gdmp_jax._options import Option
 from gdmp_jax.primitives._base import PhaseState, Primitive, Reference, Task, step_count
+from gdmp_jax.primitives._checks import check_fields, check_n_basis
+from gdmp_jax.primitives._demo import smoothed_demo
+from gdmp_jax.primitives._forcing import DEGENERATE, forcing
+from gdmp_jax.primitives._guide import Guide, GuideSettings
 from gdmp_jax.primitives.timing import canonical, speed_scaled, temporal_coupling
 
 __all__ = ["DMPParams", "fit_dmp", "forcing", "dmp_reference", "smoothed_demo", "classical_primitives"]
 
-_DEGENERATE = 1e-9
+#: Scalar parameters that a model file must hold > 0.
+POSITIVE_FIELDS = ("tau", "alpha", "beta", "alpha_x")
 
 
 class DMPParams(NamedTuple):
@@ -61,42 +65,6 @@ class DMPParams(NamedTuple):
     alpha_x: jax.Array
 
 
-def smoothed_demo(t, y, smoothing: float = 0.02):
-    """Resample ``(t, y)`` on a uniform grid (the median step) and filter it with a Gaussian.
-
-    Returns
-    -------
-    t (n,), y, ydot, yddot (n, d): the derivatives by central differences of the filtered signal.
-    The ends are padded with the end values, so a demonstration at rest stays at rest.
-    """
-    t = _validation.as_finite("t", t, ndim=1)
-    y = _validation.as_finite("y", y, ndim=2)
-    if len(t) != len(y) or len(t) < 4:
-        raise ValueError(f"t and y must have the same length >= 4, got {len(t)} and {len(y)}")
-    if np.any(np.diff(t) <= 0):
-        raise ValueError("t must be strictly increasing")
-    dt = float(np.median(np.diff(t)))
-    grid = t[0] + dt * np.arange(int(math.floor((t[-1] - t[0]) / dt + 1e-9)) + 1)
-    y = np.column_stack([np.interp(grid, t, col) for col in y.T])
-    if smoothing > 0:
-        radius, kernel, _, _ = _gaussian_kernels(smoothing, dt)
-        padded = np.concatenate([np.repeat(y[:1], radius, 0), y, np.repeat(y[-1:], radius, 0)])
-        y = np.column_stack([np.convolve(col, kernel, mode="valid") for col in padded.T])
-    ydot = np.gradient(y, dt, axis=0)
-    return grid, y, ydot, np.gradient(ydot, dt, axis=0)
-
-
-def _scale(start, goal, demo_start, demo_goal):
-    """``g - y0`` per axis, or 1 on an axis where the demonstration does not move."""
-    degenerate = jnp.abs(demo_goal - demo_start) <= _DEGENERATE
-    return jnp.where(degenerate, 1.0, goal - start)
-
-
-def _kernels(params_like, x):
-    psi = jnp.exp(-params_like.widths * (jnp.asarray(x)[..., None] - params_like.centres) ** 2)
-    return psi / jnp.maximum(jnp.sum(psi, axis=-1, keepdims=True), 1e-300)
-
-
 def fit_dmp(t, y, n_basis: int = 50, alpha: float = 25.0, beta: float | None = None, alpha_x: float = 4.0,
             smoothing: float = 0.02) -> DMPParams:
     """Learn a classical DMP by LWR (eq. 7-8) from a time-sampled demonstration.
@@ -117,7 +85,7 @@ def fit_dmp(t, y, n_basis: int = 50, alpha: float = 25.0, beta: float | None = N
     x = np.exp(-alpha_x * (grid - grid[0]) / tau)
     start, goal = yd[0], yd[-1]
     targets = tau**2 * yddot - alpha * (beta * (goal - yd) - tau * ydot)
-    scale = np.where(np.abs(goal - start) <= _DEGENERATE, 1.0, goal - start)
+    scale = np.where(np.abs(goal - start) <= DEGENERATE, 1.0, goal - start)
     s_t = x[:, None] * scale
     centres = np.exp(-alpha_x * np.linspace(0.0, 1.0, int(n_basis)))
     gaps = np.abs(np.diff(centres))
@@ -126,12 +94,6 @@ def fit_dmp(t, y, n_basis: int = 50, alpha: float = 25.0, beta: float | None = N
     weights = (psi.T @ (s_t * targets)) / np.maximum(psi.T @ (s_t**2), 1e-300)
     return DMPParams(*(jnp.asarray(np.asarray(v, dtype=float)) for v in
                        (weights, centres, widths, start, goal, tau, alpha, beta, alpha_x)))
-
-
-def forcing(params: DMPParams, x, task: Task):
-    """``f(x) = sum psi_i w_i / sum psi_i * x (g - y0)`` (eq. 5) for the task's start and goal, (d,)."""
-    phi = _kernels(params, x)
-    return (phi @ params.weights) * x * _scale(task.start, task.goal, params.start, params.goal)
 
 
 def dmp_reference(params: DMPParams, phase: PhaseState, task: Task) -> Reference:
@@ -154,6 +116,29 @@ def _check_task(params, task):
         _validation.as_finite("goal", task.goal)
 
 
+def dmp_guide(params: DMPParams, task: Task, settings: GuideSettings):
+    """The classical DMP's guide: its own canonical clock, played by a stiff position controller
+    (``force_gain = 0``: the human only pushes against it)."""
+    reference = lambda phase: dmp_reference(params, phase, task)  # noqa: E731
+    return lambda loop: Guide(reference=reference, law=canonical(params.tau, params.alpha_x), x_end=jnp.ones(()),
+                              initial=task.start, force_gain=0.0)
+
+
+def ssdmp_guide(params: DMPParams, task: Task, settings: GuideSettings):
+    """SSDMP's guide: ``nu* = clip(1 + F_h . v_hat / F_0, 0, nu_max)``, ``v_hat`` the direction of
+    its own velocity (pushing along the motion speeds it up, holding back stops it)."""
+
+    def pushed(inputs):
+        speed = jnp.linalg.norm(inputs.ydot)
+        direction = inputs.ydot / jnp.maximum(speed, 1e-9)
+        along = jnp.where(speed > 1e-6, inputs.force @ direction, 0.0)
+        return jnp.clip(1.0 + along / settings.force_scale, 0.0, settings.nu_max)
+
+    reference = lambda phase: dmp_reference(params, phase, task)  # noqa: E731
+    return lambda loop: Guide(reference=reference, law=speed_scaled(params.tau, params.alpha_x, target=pushed),
+                              x_end=jnp.ones(()), initial=task.start, force_gain=0.0)
+
+
 def classical_primitives() -> tuple[Primitive, ...]:
     """The registry entries ``dmp``, ``tcdmp`` and ``ssdmp``.
 
@@ -164,7 +149,7 @@ def classical_primitives() -> tuple[Primitive, ...]:
     ``nu = 1``.
     """
 
-    def make(name, law):
+    def make(name, law, guide=None):
         def clock(params, task, dt, duration=None, settle: float = 0.0):
             duration = float(params.tau) if duration is None else float(_validation.positive("duration", duration))
             return law(params, task, duration), step_count(duration + settle, dt)
@@ -178,10 +163,14 @@ def classical_primitives() -> tuple[Primitive, ...]:
             check_task=_check_task,
             reversible=False,
             params_type=DMPParams,
+            options=(Option("--n-basis", "n_basis", int, default=50, help="number of RBFs"),),
+            check_options=check_n_basis,
+            check_params=lambda params: check_fields(params, POSITIVE_FIELDS),
+            guide=guide,
         )
 
     return (
-        make("dmp", lambda p, task, T: canonical(T, p.alpha_x)),
+        make("dmp", lambda p, task, T: canonical(T, p.alpha_x), dmp_guide),
         make("tcdmp", lambda p, task, T: temporal_coupling(p, task, T)),
-        make("ssdmp", lambda p, task, T: speed_scaled(T, p.alpha_x)),
+        make("ssdmp", lambda p, task, T: speed_scaled(T, p.alpha_x), ssdmp_guide),
     )

@@ -24,6 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from gdmp_jax import _validation
+from gdmp_jax._options import Option
 from gdmp_jax.basis import basis_functions, uniform_basis
 from gdmp_jax.path import GeometricPath
 from gdmp_jax.primitives.rdmp import RDMPParams, rdmp_primitive, time_samples
@@ -159,6 +160,16 @@ def fit_dmp_p(t, y, duration=None, v_max=np.inf, a_max=np.inf, n_points: int = 2
                       duration=jnp.asarray(duration))
 
 
+#: The options of ``gdmp fit --method dmp_p`` (its speed and acceleration limits inf when not given).
+OPTIONS = (
+    Option("--n-basis", "n_basis", int, default=30, help="number of RBFs"),
+    Option("--duration", "duration", float, default=None, help="dmp_p: the fixed duration T [s] (default the demonstration's)"),
+    Option("--task-vmax", "v_max", float, default=np.inf, help="dmp_p: speed limit ||y'|| [m/s]"),
+    Option("--task-amax", "a_max", float, default=np.inf, help="dmp_p: acceleration limit ||y''|| [m/s^2]"),
+)
+
+
 def dmp_p_primitive():
-    """The registry entry ``dmp_p``: the RDMP reference with the QP weights, clock ``x = t / T``."""
-    return rdmp_primitive("dmp_p", fit_dmp_p)
+    """The registry entry ``dmp_p``: the RDMP reference with the QP weights, clock ``x = t / T``
+    (no co-manipulation guide)."""
+    return rdmp_primitive("dmp_p", fit_dmp_p)._replace(options=OPTIONS, guide=None)

@@ -3,27 +3,69 @@
 The reference is the scaled path ``y_ref(s) = g + E (y*(s) - g_r)`` with ``y_ref' = E y*' s'``
 and ``y_ref'' = E (y*'' s'^2 + y*' s'')`` (eq. 12, 14); the transformation system has
 ``K = A B`` and ``D = A`` (eq. 15, 28). Its own clock is the demonstration's smoothed timing law
-``gamma(t)`` (:func:`gdmp_jax.phase.original_phase`); any other timing law drives it too.
+``gamma(t)`` (:func:`gdmp_jax.phase.original_phase`); any other timing law drives it too. Per
+axis, with ``A = diag(alpha)``, ``B = diag(beta)`` and ``E = diag(eta)``::
+
+    y'' + A y' + A B (y - g) = E [y*'' sdot^2 + y*' sddot + A y*' sdot + A B (y* - g_r)]
+                               + C(y) + F_h                                    (15), (28)
+
+``C`` is a coupling term (the repulsive potential of spherical obstacles, Fig. 3c) and ``F_h``
+an external force per unit mass (the human of eq. 28). For the error ``e = y - y_ref`` the
+system is ``e'' + A e' + A B e = C + F_h`` (eq. 31): without coupling and force the output is
+the scaled path, up to the integration error. :func:`rollout` drives it along a given phase.
+
+The model and its fit live in :mod:`gdmp_jax.primitives._gdmp_model` and are re-exported here
+(:class:`GDMPModel`, :func:`fit_model`, :func:`with_joint_path`).
 """
 
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from gdmp_jax._options import Option
 from gdmp_jax.path import GeometricPath, evaluate
-from gdmp_jax.primitives._base import PhaseState, Primitive, Reference, Task, step_count
+from gdmp_jax.phase import Phase, original_phase
+from gdmp_jax.primitives._base import PhaseState, Primitive, Reference, Task, Trajectory, step_count
+from gdmp_jax.primitives._checks import check_n_basis
+from gdmp_jax.primitives._gdmp_model import (
+    GDMPModel,
+    check_model,
+    describe_model,
+    fit_model,
+    quality_summary,
+    with_joint_path,
+)
+from gdmp_jax.primitives._rollout import rollout as primitive_rollout
 from gdmp_jax.primitives.timing import tabulated
-from gdmp_jax.scaling import Gains, default_gains, scaling
+from gdmp_jax.scaling import Gains, default_gains, scaled_path, scaling
 
-__all__ = ["path_reference", "path_task", "check_path_task", "stretched_law", "path_primitive", "gdmp_primitive"]
+__all__ = [
+    "GDMPModel",
+    "SphereObstacles",
+    "fit_model",
+    "with_joint_path",
+    "quality_summary",
+    "path_reference",
+    "path_task",
+    "check_path_task",
+    "stretched_law",
+    "reference",
+    "obstacle_acceleration",
+    "rollout",
+    "OPTIONS",
+    "path_primitive",
+    "gdmp_primitive",
+]
 
 
 def path_reference(path: GeometricPath, phase: PhaseState, task: Task, stiffness, damping) -> Reference:
     """The scaled path at ``phase`` (eq. 9, 12, 14): shared by every path-based primitive.
 
-    ``E = (g - y0) / (g_r - y0_r)`` per axis (:func:`gdmp_jax.dmp.scaling`); the RDMP's ``K_s``
+    ``E = (g - y0) / (g_r - y0_r)`` per axis (:func:`gdmp_jax.scaling.scaling`); the RDMP's ``K_s``
     is the same matrix.
     """
     eta = scaling(path, task.start, task.goal)
@@ -74,7 +116,7 @@ def stretched_law(t_demo, x_demo, duration_demo, dt, duration=None, settle: floa
 
 def path_primitive(gains: Gains) -> Primitive:
     """The GDMP reference over a bare :class:`~gdmp_jax.path.GeometricPath` (no fit, no clock):
-    what :func:`gdmp_jax.dmp.rollout` drives with a given phase."""
+    what :func:`rollout` drives with a given phase."""
     return Primitive(
         name="gdmp",
         fit=None,
@@ -87,11 +129,36 @@ def path_primitive(gains: Gains) -> Primitive:
     )
 
 
+#: The options of ``gdmp fit --method gdmp`` (``--delta`` required: :func:`check_options`).
+OPTIONS = (
+    Option("--delta", "delta", float, default=None, help="spatial period Delta [m] (gdmp; required there)"),
+    Option("--n-basis", "n_basis", int, default=22, help="number of RBFs"),
+    Option("--append-last", "append_last", None, default=False, help="append the final raw point"),
+    Option("--panda", "panda", None, default=False,
+           help="add the Panda joint path q*(s) by IK (for 'gdmp plan --panda-joint-limits')"),
+)
+
+
+def check_options(options: dict) -> dict:
+    """``--delta`` given and ``--n-basis >= 2`` (``ValueError`` naming the flag)."""
+    if options.get("delta") is None:
+        raise ValueError("--delta is required for --method gdmp")
+    return check_n_basis(options)
+
+
+def fit(t, y, delta: float = 0.006, n_basis: int = 22, append_last: bool = False, panda: bool = False) -> GDMPModel:
+    """:func:`fit_model`, then with ``panda`` the Panda joint path (:func:`with_joint_path`)."""
+    model = fit_model(t, y, delta, n_basis, append_last)
+    return with_joint_path(model) if panda else model
+
+
+def guide(model: GDMPModel, task: Task, settings):
+    """The GDMP's guide: None, the co-manipulation loop's own default (admittance (27) on ``s``)."""
+    return None
+
+
 def gdmp_primitive(gains: Gains | None = None) -> Primitive:
     """The GDMP primitive with transformation gains ``gains`` (default alpha = 40, beta = 10)."""
-    from gdmp_jax.io import GDMPModel, fit_model
-    from gdmp_jax.phase import original_phase
-
     on_path = path_primitive(default_gains(3) if gains is None else gains)
 
     def clock(model, task, dt, duration=None, settle: float = 0.0):
@@ -104,11 +171,107 @@ def gdmp_primitive(gains: Gains | None = None) -> Primitive:
 
     return Primitive(
         name="gdmp",
-        fit=lambda t, y, delta=0.006, n_basis=22, append_last=False: fit_model(t, y, delta, n_basis, append_last),
+        fit=fit,
         reference=lambda model, phase, task: on_path.reference(model.path, phase, task),
         clock=clock,
         demonstrated=lambda model: path_task(model.path),
         check_task=lambda model, task: check_path_task(model.path, task),
         reversible=True,
         params_type=GDMPModel,
+        options=OPTIONS,
+        check_options=check_options,
+        uses_orientation=True,
+        check_params=check_model,
+        describe=describe_model,
+        guide=guide,
     )
+
+
+class SphereObstacles(NamedTuple):
+    """Spherical obstacles with a repulsive potential (Fig. 3c).
+
+    Attributes
+    ----------
+    centres : (K, d) sphere centres [m]. radii : (K,) radii [m].
+    gain : scalar strength [m^3/s^2]. influence : scalar distance from the surface beyond
+        which the potential vanishes [m].
+    """
+
+    centres: jax.Array
+    radii: jax.Array
+    gain: jax.Array
+    influence: jax.Array
+
+
+def reference(path: GeometricPath, s, sdot, sddot, eta, goal):
+    """The scaled path ``y_ref = g + E (y*(s) - g_r)`` and its time derivatives (eq. 12, 14).
+
+    Parameters
+    ----------
+    s, sdot, sddot : (...) phase. eta, goal : (d,).
+
+    Returns
+    -------
+    y_ref, ydot_ref, yddot_ref : (..., d); also ``dy_ref/ds = E y*'(s)`` as a fourth output.
+    """
+    y_ref, dy, ddy = scaled_path(path, s, eta, goal, order=2)
+    sdot, sddot = sdot[..., None], sddot[..., None]
+    return y_ref, dy * sdot, ddy * sdot**2 + dy * sddot, dy
+
+
+def obstacle_acceleration(obstacles: SphereObstacles | None, y) -> jax.Array:
+    """Repulsive acceleration ``-grad U`` of the FIRAS potential around each sphere (Fig. 3c).
+
+    ``U = gain/2 (1/rho - 1/rho_0)^2`` for a distance ``rho`` from the surface below the
+    influence distance ``rho_0``, else 0. ``rho`` is floored at 1e-6 m so the term stays finite.
+
+    Parameters
+    ----------
+    y : (d,) position. Returns (d,).
+    """
+    if obstacles is None:
+        return jnp.zeros_like(y)
+    offset = y - obstacles.centres
+    dist = jnp.linalg.norm(offset, axis=-1)
+    direction = offset / jnp.maximum(dist, 1e-12)[:, None]
+    rho = jnp.maximum(dist - obstacles.radii, 1e-6)
+    magnitude = obstacles.gain * (1.0 / rho - 1.0 / obstacles.influence) / rho**2
+    magnitude = jnp.where(rho < obstacles.influence, magnitude, 0.0)
+    return jnp.sum(magnitude[:, None] * direction, axis=0)
+
+
+def rollout(path: GeometricPath, phase: Phase, start=None, goal=None, *, gains: Gains | None = None,
+            obstacles: SphereObstacles | None = None, external=None, method="rk4", final_only: bool = False,
+            unroll: int = 1) -> Trajectory:
+    """Integrate the transformation system (15)/(28) along a given phase, as one ``lax.scan``.
+
+    :func:`gdmp_jax.primitives.rollout` with the GDMP primitive of ``path`` and the phase as a
+    tabulated timing law. The forcing term is evaluated inside the scan, step by step, so memory
+    is O(n_steps * d) for the trajectory (O(d) with ``final_only``), never O(n_steps * n_basis).
+
+    Parameters
+    ----------
+    path : GeometricPath of one demonstration (``jax.vmap`` for batches).
+    phase : Phase with arrays ``(n,)`` on a uniform grid.
+    start, goal : (d,) new start ``y(0)`` and goal ``g``; default the demonstrated ones.
+    gains : Gains; default :func:`~gdmp_jax.scaling.default_gains`.
+    obstacles : optional SphereObstacles coupling term.
+    external : optional (n, d) external force per unit mass ``F_h`` of eq. (28).
+    method : an :class:`~gdmp_jax.primitives.Integrator` or its name: ``"rk4"`` (the phase and
+        ``F_h`` linearly interpolated at the half steps) or ``"euler"`` (semi-implicit).
+    final_only : return only the final state (arrays of shape ``(1,)`` and ``(1, d)``).
+    unroll : loop unrolling of the scan (a speed knob; results do not change).
+
+    Returns
+    -------
+    Trajectory with ``t = phase.t``; ``y(0) = start`` and ``ydot(0) = E y*'(s_0) sdot_0``.
+    """
+    d = path.weights.shape[-1]
+    task = Task(start=path.start if start is None else jnp.asarray(start), goal=path.goal if goal is None else jnp.asarray(goal))
+    coupling = None if obstacles is None else (lambda y: obstacle_acceleration(obstacles, y))
+    traj = primitive_rollout(
+        path_primitive(default_gains(d) if gains is None else gains), path, tabulated(phase.s, phase.sdot, phase.sddot),
+        phase.s.shape[-1], phase.t[1] - phase.t[0], task, force=external, coupling=coupling, method=method,
+        final_only=final_only, unroll=unroll,
+    )
+    return traj._replace(t=phase.t[-1:] if final_only else phase.t)

@@ -19,14 +19,20 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from gdmp_jax._options import Option
 from gdmp_jax.basis import uniform_basis
 from gdmp_jax.path import GeometricPath, fit_path
 from gdmp_jax.primitives._base import Primitive
-from gdmp_jax.primitives.classical import smoothed_demo
+from gdmp_jax.primitives._checks import check_fields, check_n_basis
+from gdmp_jax.primitives._demo import smoothed_demo
+from gdmp_jax.primitives._guide import admittance_guide
 from gdmp_jax.primitives.gdmp import check_path_task, path_reference, path_task, stretched_law
 from gdmp_jax.sampling import SpatialSamples
 
 __all__ = ["RDMPParams", "fit_rdmp", "time_samples", "rdmp_primitive"]
+
+#: Scalar parameters that a model file must hold > 0.
+POSITIVE_FIELDS = ("stiffness", "damping", "duration")
 
 
 class RDMPParams(NamedTuple):
@@ -75,15 +81,25 @@ def linear_clock(params: RDMPParams, task, dt, duration=None, settle: float = 0.
     return stretched_law(ends, np.array([0.0, 1.0]), demo, dt, duration, settle, dtype=params.path.weights.dtype)
 
 
+def _reference(p: RDMPParams, phase, task):
+    return path_reference(p.path, phase, task, p.stiffness, p.damping)
+
+
 def rdmp_primitive(name: str = "rdmp", fit=fit_rdmp) -> Primitive:
-    """A primitive over :class:`RDMPParams` (``rdmp``; ``dmp_p`` with its QP fit)."""
+    """A primitive over :class:`RDMPParams` (``rdmp``; ``dmp_p`` with its QP fit, its own options
+    and no guide). Its guide: the admittance (27) on ``x``, whose tangent ``dy/dx`` vanishes in
+    the demonstration's pauses."""
     return Primitive(
         name=name,
         fit=fit,
-        reference=lambda p, phase, task: path_reference(p.path, phase, task, p.stiffness, p.damping),
+        reference=_reference,
         clock=linear_clock,
         demonstrated=lambda p: path_task(p.path),
         check_task=lambda p, task: check_path_task(p.path, task),
         reversible=True,
         params_type=RDMPParams,
+        options=(Option("--n-basis", "n_basis", int, default=30, help="number of RBFs"),),
+        check_options=check_n_basis,
+        check_params=lambda params: check_fields(params, POSITIVE_FIELDS),
+        guide=admittance_guide(_reference),
     )

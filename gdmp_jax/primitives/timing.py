@@ -22,6 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from gdmp_jax.primitives._base import LawInputs, PhaseState, TimingLaw, phase_state
+from gdmp_jax.primitives._forcing import forcing
 
 __all__ = ["tabulated", "canonical", "speed_scaled", "temporal_coupling", "admittance", "admittance_update"]
 
@@ -138,8 +139,6 @@ def temporal_coupling(params, task, tau_nominal, v_max=jnp.inf, a_max=jnp.inf, g
     v_max, a_max : speed [m/s] and acceleration [m/s^2] limits (inf: not limited).
     gamma_nominal, gamma_a, epsilon : the law's gains (the authors' 1, 0.5, 1e-3).
     """
-    from gdmp_jax.primitives.classical import forcing
-
     tau_nominal = jnp.asarray(tau_nominal, task.start.dtype)
     alpha, beta = params.alpha, params.beta
     # An infinite limit is left out of the law (statically: no inf * 0 in its gradient).

@@ -5,7 +5,7 @@ Kinematics: modified DH (Craig), ``T_i = Dx(a_i) Rx(alpha_i) Dz(d_i) Rz(q_i)``, 
 the parameters of facts.md §3. ``panda.xml`` is written from the same numbers, and the tests
 check these functions against MuJoCo's own kinematics of that file.
 
-:class:`PandaRobot` is the co-manipulation robot of :mod:`gdmp_jax.hri` in MJX: each step a
+:class:`PandaRobot` is the co-manipulation robot (a :class:`~gdmp_jax.robot.Robot`) in MJX: each step a
 damped least-squares differential IK turns the GDMP output ``y`` into joint targets for the
 position actuators (kp, kv of facts.md §3), and the human force is applied at the TCP through
 ``xfrc_applied`` (force at the hand body plus the moment of the TCP offset).
@@ -19,6 +19,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from gdmp_jax._options import Option
 from gdmp_jax._validation import is_concrete
 
 __all__ = [
@@ -33,6 +34,8 @@ __all__ = [
     "inverse_kinematics",
     "fit_joint_path",
     "PandaRobot",
+    "OPTIONS",
+    "for_path",
 ]
 
 MODEL_PATH = os.path.join(os.path.dirname(os.path.abspath(__file__)), "panda.xml")
@@ -154,7 +157,16 @@ class PandaRobot:
     joint_limits : keep the model's joint limits, i.e. the constraint solver on, as on the real
         arm (for forward sweeps). Off by default: the arm in free space, the only way reverse
         mode through ``mjx.step`` works (:mod:`gdmp_jax.tuning`).
+
+    Attributes
+    ----------
+    name : ``"panda"``. reads : ``()``: the arm reads no ``LoopParams`` (its delay and low-pass
+        are those of the command path in front). differentiable : ``impl == "jax"`` and not
+        ``joint_limits``.
     """
+
+    name = "panda"
+    reads: tuple[str, ...] = ()
 
     def __init__(self, dt: float, q0, gain: float = 1.0, orientation=None, orientation_weight: float = 0.3,
                  impl: str = "jax", joint_limits: bool = False):
@@ -181,6 +193,10 @@ class PandaRobot:
         self.gain = gain
         self.orientation = None if orientation is None else tuple(jnp.asarray(a) for a in orientation)
         self.orientation_weight = orientation_weight
+
+    @property
+    def differentiable(self) -> bool:
+        return self.impl == "jax" and not self.joint_limits
 
     def init(self, y0, params):
         data = self._mjx.make_data(self._mj_model if self.impl == "warp" else self.model, impl=self.impl)
@@ -223,6 +239,40 @@ class PandaRobot:
         return self._mjx.step(self.model, data)
 
 
+#: The command-line options of :func:`for_path` (``gdmp sweep --robot panda``).
+OPTIONS = (
+    Option("--mjx-impl", "impl", str, "jax", choices=("jax", "warp"),
+           help="the Panda on MJX's JAX implementation or on MuJoCo Warp (needs warp-lang; float32)"),
+    Option("--joint-limits", "joint_limits", None, False, help="keep the Panda's joint limits (constraint solver on)"),
+)
+
+
+def for_path(path, *, dt: float, impl: str = "jax", joint_limits: bool = False, start=None,
+             orientation=None) -> PandaRobot:
+    """The Panda whose TCP starts at the loop's initial ``y``: joints by IK at ``start``.
+
+    Parameters
+    ----------
+    path : GeometricPath of the task. dt : control step [s].
+    impl, joint_limits : as :class:`PandaRobot` (:data:`OPTIONS`).
+    start : (3,) the scaled task's start (default ``path.start``), the loop's initial ``y``.
+    orientation : optional ``(positions (n, 3), rotations (n, 3, 3))`` field of
+        :class:`PandaRobot`; the IK then holds the rotation of the table point nearest
+        ``start``, else the hand points down (:data:`DOWN`).
+
+    Returns
+    -------
+    PandaRobot; raises ``ValueError`` when ``start`` is out of reach.
+    """
+    start = path.start if start is None else jnp.asarray(start)
+    rotation = DOWN
+    if orientation is not None:
+        positions, rotations = (np.asarray(a) for a in orientation)
+        rotation = rotations[np.argmin(np.sum((positions - np.asarray(start)) ** 2, axis=-1))]
+    q0, _ = inverse_kinematics(jnp.asarray(start)[None], rotation=rotation)
+    return PandaRobot(dt, q0[0], orientation=orientation, impl=impl, joint_limits=joint_limits)
+
+
 def fit_joint_path(samples, path, start=None, goal=None, n_basis: int = 22, rotation=DOWN, orientation=None):
     """The joint path ``q*(s)`` (Sect. 5, eq. 26): IK at the scaled spatial samples, fitted with RBFs.
 
@@ -242,8 +292,8 @@ def fit_joint_path(samples, path, start=None, goal=None, n_basis: int = 22, rota
     GeometricPath over ``s`` with 7 output columns (radians); raises ``ValueError`` for a target
     out of reach (see :func:`inverse_kinematics`).
     """
-    from gdmp_jax.dmp import scaling
     from gdmp_jax.path import fit_path
+    from gdmp_jax.scaling import scaling
 
     start = path.start if start is None else jnp.asarray(start)
     goal = path.goal if goal is None else jnp.asarray(goal)

@@ -1,13 +1,13 @@
 """The command path in front of every robot, and the ideal robot.
 
-A robot has ``init(y0, params) -> state``, ``output(state, params) -> (y_m, y_m')`` and
-``step(state, params, y, y', F_h) -> state``; ``params`` is the loop's
-:class:`~gdmp_jax.hri.LoopParams`, so every robot parameter is an array and vmaps.
+Every robot implements :class:`~gdmp_jax.robot.Robot`: ``init(y0, params) -> state``,
+``output(state, params) -> (y_m, y_m')`` and ``step(state, params, y, y', F_h) -> state``;
+``params`` is the loop's ``LoopParams``, so every robot parameter is an array and vmaps.
 
 The delay ``t0`` and the low-pass ``tau`` of Sect. 7.2 are not part of any robot: they sit on
 its command path. :class:`CommandPath` composes a delay line (a ring buffer in the scan carry,
 whole steps) followed by a first-order low-pass (exact discretisation) in front of any robot,
-reading ``params.robot``; :func:`gdmp_jax.hri.simulate` wraps every robot in it. The robots
+reading ``params.robot``; the closed loop wraps every robot in it. The robots
 behind it are :class:`IdealRobot` (the hand is exactly the command) and the MuJoCo Panda in MJX,
 :class:`gdmp_jax.robot.panda.PandaRobot`.
 """
@@ -23,7 +23,14 @@ __all__ = ["IdealRobot", "CommandState", "CommandPath", "delay_steps", "low_pass
 
 
 class IdealRobot:
-    """Perfect tracking: the hand is the command it last received, ``(y, y')`` (ignores ``F_h``)."""
+    """Perfect tracking: the hand is the command it last received, ``(y, y')`` (ignores ``F_h``).
+
+    Differentiable; reads no ``LoopParams``.
+    """
+
+    name = "ideal"
+    differentiable = True
+    reads: tuple[str, ...] = ()
 
     def init(self, y0, params):
         return y0, jnp.zeros_like(y0)
@@ -67,7 +74,9 @@ class CommandPath:
 
     The command ``(y, y')`` is delayed by ``round(t0 / dt)`` steps, then filtered with time
     constant ``tau`` (``tau = 0``: no filter; the filtered velocity is then the delayed one, else
-    the filter's finite difference), then sent to ``robot``.
+    the filter's finite difference), then sent to ``robot``. A :class:`~gdmp_jax.robot.Robot`
+    itself: ``name`` and ``differentiable`` are the inner robot's, ``reads`` adds
+    ``robot.t0, robot.tau`` to the inner robot's.
 
     Parameters
     ----------
@@ -80,6 +89,18 @@ class CommandPath:
         self.robot = IdealRobot() if robot is None else robot
         self.dt = dt
         self.capacity = int(round(max_delay / dt)) + 1
+
+    @property
+    def name(self) -> str:
+        return self.robot.name
+
+    @property
+    def differentiable(self) -> bool:
+        return self.robot.differentiable
+
+    @property
+    def reads(self) -> tuple[str, ...]:
+        return tuple(dict.fromkeys(("robot.t0", "robot.tau") + tuple(self.robot.reads)))
 
     def init(self, y0, params):
         buf = jnp.broadcast_to(y0, (self.capacity, 3))

@@ -1,0 +1,98 @@
+"""What the subcommands share: the subcommand's parser and its paths by role (checked before
+any work), CSV files, the summary lines, and the task path of the loops."""
+
+from __future__ import annotations
+
+import argparse
+import os
+
+import numpy as np
+
+from gdmp_jax._files import atomic_write, check_output, check_output_folder
+
+__all__ = ["SUMMARY_LINES", "check_paths", "check_stop_at", "format_value", "subcommand", "summary_lines", "task_path",
+           "unlimited", "write_csv"]
+
+#: The most lines of the human summary a command prints.
+SUMMARY_LINES = 40
+
+
+def subcommand(subparsers, name: str, run, help: str, *, inputs=(), outputs=(), folders=()) -> argparse.ArgumentParser:
+    """Add the subcommand ``name`` to ``subparsers``, with the flags every subcommand takes (``--json``).
+
+    Parameters
+    ----------
+    run : ``args -> dict``, the command (see :func:`gdmp_jax.cli.main`). help : one line.
+    inputs, outputs : names of its arguments that hold a file it reads, or writes.
+    folders : ``(name, files)`` pairs: an output folder and the files the command writes there
+        (every path is checked by :func:`check_paths` before the command runs).
+    """
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("--json", action="store_true", help="print the result as JSON instead of a summary")
+    parser = subparsers.add_parser(name, parents=[common], help=help)
+    parser.set_defaults(run=run, inputs=tuple(inputs), outputs=tuple(outputs), folders=tuple(folders))
+    return parser
+
+
+def check_paths(args: argparse.Namespace) -> None:
+    """Vet every output path of the command before any work (see :func:`gdmp_jax._files.check_output`)."""
+    inputs = [getattr(args, name) for name in args.inputs]
+    for name in args.outputs:
+        check_output(getattr(args, name), inputs)
+    for name, files in args.folders:
+        folder = getattr(args, name)
+        if folder is not None:
+            check_output_folder(folder)
+            if os.path.isdir(folder):
+                for file in files:
+                    check_output(os.path.join(folder, file), inputs)
+
+
+def write_csv(filename, header, columns) -> None:
+    """Write ``columns`` under ``header`` to ``filename`` whole, or raise ``ValueError`` if one is not finite."""
+    table = np.column_stack([np.asarray(c, dtype=float) for c in columns])
+    if not np.all(np.isfinite(table)):
+        bad = np.argwhere(~np.isfinite(table))[0]
+        raise ValueError(f"the result holds a non-finite value (row {bad[0] + 1}, column {header[bad[1]]}): "
+                         f"{filename} was not written")
+    with atomic_write(filename, "w", encoding="utf-8") as fh:
+        np.savetxt(fh, table, delimiter=",", header=",".join(header), comments="", fmt="%.10g")
+
+
+def summary_lines(result, key: str = "") -> list[str]:
+    """``key: value`` lines of a (nested) result; long lists are shown by their length."""
+    if isinstance(result, dict):
+        return [line for k, v in result.items() for line in summary_lines(v, f"{key}.{k}" if key else str(k))]
+    if isinstance(result, (list, tuple)):
+        if len(result) <= 4 and all(isinstance(v, (int, float, str, bool)) or v is None for v in result):
+            return [f"{key}: {', '.join(format_value(v) for v in result)}"]
+        return [f"{key}: [{len(result)} items]"]
+    return [f"{key}: {format_value(result)}"]
+
+
+def format_value(value) -> str:
+    """A number as the summary shows it (floats to 6 significant digits)."""
+    return f"{value:.6g}" if isinstance(value, float) else str(value)
+
+
+def unlimited(value):
+    """``value``, or ``inf`` for a limit that was not given."""
+    return np.inf if value is None else value
+
+
+def check_stop_at(value: float) -> None:
+    """``--stop-at`` is a fraction of ``s_f``: ``ValueError`` outside [0, 1]."""
+    if not 0 <= value <= 1:
+        raise ValueError(f"--stop-at must lie in [0, 1] (a fraction of s_f), got {value:g}")
+
+
+def task_path(model_file):
+    """The path of a model file, or of the embedded insertion demonstration (Delta = 6 mm)."""
+    from gdmp_jax.demos import make_demo
+    from gdmp_jax.io import load_model
+    from gdmp_jax.primitives.gdmp import fit_model
+
+    if model_file:
+        return load_model(model_file).path
+    demo = make_demo("insertion")
+    return fit_model(demo.t, demo.y, 0.006).path

@@ -1,0 +1,105 @@
+"""``gdmp demo``: the main job on an embedded demonstration: sample, fit, reproduce, adapt,
+co-manipulate and plan the minimum-time phase, with figures and a ``summary.json``."""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+
+import numpy as np
+
+from gdmp_jax._files import write_json
+from gdmp_jax.cli._common import subcommand
+from gdmp_jax.cli.plan import plan_json, plan_phase
+from gdmp_jax.demos import DEMO_KINDS
+
+
+def add_parser(subparsers) -> None:
+    """Add ``gdmp demo`` to ``subparsers``."""
+    p = subcommand(subparsers, "demo", run, "the main job on an embedded demonstration: sample, fit, reproduce, adapt",
+                   folders=(("out", ("model.npz", "summary.json")),))
+    p.add_argument("--out", default="gdmp_demo", help="output folder (default: gdmp_demo)")
+    p.add_argument("--kind", default="insertion", choices=DEMO_KINDS,
+                   help=f"embedded demonstration: {', '.join(DEMO_KINDS)} (default insertion)")
+    p.add_argument("--seed", type=int, default=0, help="tremor seed")
+    p.add_argument("--delta", type=float, default=0.006, help="spatial period Delta [m] (default 0.006)")
+
+
+def _min_time(model, out_dir, figures) -> dict:
+    """The min-time replay (eq. 23-26) under the phase limits and the Panda joint limits."""
+    from gdmp_jax.phase import original_phase
+    from gdmp_jax.plots import plot_constraint_ratios, plot_phase_profiles
+    from gdmp_jax.primitives.gdmp import rollout, with_joint_path
+
+    model = with_joint_path(model)
+    result = plan_phase(model, sdot_max=0.5, sddot_max=10.0, sdddot_max=100.0, joint_limits=True, n_cells=512)
+    original = original_phase(model.samples)
+    replay = rollout(model.path, result.phase, model.path.start, model.path.goal)
+    figures.append(plot_phase_profiles({"demonstration": (original.t, original.s), "min-time (24) + (26)": (result.t, result.s)},
+                                       os.path.join(out_dir, "min_time_phase.png")))
+    figures.append(plot_constraint_ratios(result, os.path.join(out_dir, "min_time_ratios.png")))
+    T_demo = float(original.t[-1] - original.t[0])
+    return {**plan_json(result), "T_demonstration": T_demo, "reduction": 1 - float(result.T_f) / T_demo,
+            "replay_goal_error_m": float(np.linalg.norm(np.asarray(replay.y[-1]) - np.asarray(model.path.goal)))}
+
+
+def _comanipulation(path, out_dir, figures) -> dict:
+    """A stable and an oscillating co-manipulation loop (delay 20 ms) and a margin map."""
+    import jax
+
+    from gdmp_jax.loop import LoopConfig, loop_params, simulate
+    from gdmp_jax.plots import plot_loop_traces, plot_maps
+    from gdmp_jax.stability import margins
+    from gdmp_jax.sweep import margin_map
+
+    config = LoopConfig(duration=6.0, record=True)
+    run = jax.jit(lambda p: simulate(path, p, config))
+    traces, result = {}, {}
+    for label, (m, b) in {"m=2, b=17": (2.0, 17.0), "m=0.2, b=1.7": (0.2, 1.7)}.items():
+        out = run(loop_params(path, m=m, b=b, t0=0.02, k_h=500.0, b_h=10.0, speed=0.15, s_stop=0.3))
+        traces[label] = out.trajectory
+        result[label] = {"phase_margin_deg": float(margins(m, b, 0.02, 500.0, 10.0).phase_margin),
+                         "sdot_tail_rms": float(out.sdot_tail_rms), "effort_N": float(out.effort)}
+    figures.append(plot_loop_traces(traces, os.path.join(out_dir, "comanipulation.png")))
+    grid = {"m": np.linspace(0.2, 4, 100), "b": np.linspace(1.7, 34, 100), "t0": [0.0, 0.01, 0.02], "k_h": [500.0], "b_h": [10.0]}
+    pm = margin_map(grid)
+    figures.append(plot_maps(pm, "phase_margin", os.path.join(out_dir, "phase_margin.png"),
+                             overlay={"values": pm["phase_margin"], "level": 0.0, "label": "PM = 0"}))
+    return result
+
+
+def run(args) -> dict:
+    """Run the demo of ``args.kind`` into ``args.out``; the summary (also ``summary.json`` there)."""
+    from gdmp_jax.demos import make_demo
+    from gdmp_jax.io import save_model
+    from gdmp_jax.plots import plot_spatial_adaptation, plot_spatial_sampling
+    from gdmp_jax.primitives.gdmp import fit_model, quality_summary
+    from gdmp_jax.sampling import spatial_sampling
+    from gdmp_jax.scenarios import spatial_adaptation
+
+    start_time = time.perf_counter()
+    os.makedirs(args.out, exist_ok=True)
+    demo = make_demo(args.kind, seed=args.seed)
+    model = fit_model(demo.t, demo.y, args.delta)
+    save_model(os.path.join(args.out, "model.npz"), model)
+    coarse = spatial_sampling(demo.t, demo.y, 4 * args.delta)
+    figures = [
+        plot_spatial_sampling(demo.t, demo.y, model.samples, model.path, os.path.join(args.out, "spatial_sampling.png"), coarse),
+    ]
+    adaptation = spatial_adaptation(model)
+    figures.append(plot_spatial_adaptation(adaptation, os.path.join(args.out, "spatial_adaptation.png")))
+    comanipulation = _comanipulation(model.path, args.out, figures)
+    min_time = _min_time(model, args.out, figures)
+    summary = {
+        "demo": {"kind": args.kind, "samples": int(demo.t.shape[0]), "duration_s": float(demo.t[-1])},
+        "comanipulation": comanipulation,
+        "fit": {"delta": args.delta, **quality_summary(model.path, model.samples)},
+        "min_time": min_time,
+        "reproduction": adaptation.metrics,
+        "figures": figures,
+        "wall_time_s": round(time.perf_counter() - start_time, 2),
+    }
+    write_json(os.path.join(args.out, "summary.json"), summary)
+    print(f"wrote {len(figures)} figures, model.npz and summary.json to {os.path.abspath(args.out)}", file=sys.stderr)
+    return summary

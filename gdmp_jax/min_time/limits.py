@@ -1,0 +1,102 @@
+"""The limits of eq. (24)-(26): their type, builder and the host-side checks of a problem.
+
+Every limit has the form ``|g(s, alpha)| / T_f^p <= limit`` with ``alpha_k = d^k s / d tau^k``
+in normalised time and ``p`` = :data:`ORDERS` (1 velocities, 2 accelerations, 3 jerk).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+__all__ = ["CONSTRAINTS", "ORDERS", "Limits", "active_groups", "check_problem", "limits"]
+
+CONSTRAINTS = ("sdot", "sddot", "sdddot", "task_v", "task_a", "joint_v", "joint_a")
+
+#: The time order ``p`` of each constraint group: its bound scales as ``T_f^-p``.
+ORDERS = {"sdot": 1, "sddot": 2, "sdddot": 3, "task_v": 1, "task_a": 2, "joint_v": 1, "joint_a": 2}
+
+
+class Limits(NamedTuple):
+    """Limits of eq. (24)-(26); ``inf`` switches one off. Leading batch dimensions allowed.
+
+    Attributes
+    ----------
+    sdot, sddot, sdddot : (...) phase velocity [m/s], acceleration, jerk (24).
+    task_v, task_a : (...) norm of the task-space velocity and acceleration (25).
+    joint_v, joint_a : (..., n) per-coordinate velocity and acceleration of the joint path (26).
+    """
+
+    sdot: jax.Array
+    sddot: jax.Array
+    sdddot: jax.Array
+    task_v: jax.Array
+    task_a: jax.Array
+    joint_v: jax.Array
+    joint_a: jax.Array
+
+
+def limits(sdot=np.inf, sddot=np.inf, sdddot=np.inf, task_v=np.inf, task_a=np.inf, joint_v=np.inf, joint_a=np.inf,
+           n_joints: int = 7) -> Limits:
+    """Build :class:`Limits`, checking that each is > 0 (``inf`` = off) and at least one is set.
+
+    Raises
+    ------
+    ValueError
+        A limit is NaN or <= 0, or no limit bounds the motion (the minimum time would be 0).
+    """
+    values = {}
+    for name, value in zip(CONSTRAINTS, (sdot, sddot, sdddot, task_v, task_a, joint_v, joint_a)):
+        arr = np.asarray(value, dtype=float)
+        if np.any(np.isnan(arr)) or np.any(arr <= 0):
+            raise ValueError(f"limit {name} must be > 0 (inf switches it off), got {arr.ravel()[np.argmax(~(arr > 0))]:g}")
+        if name.startswith("joint") and arr.ndim == 0:
+            arr = np.full(n_joints, float(arr))
+        values[name] = arr
+    if all(np.all(np.isinf(v)) for v in values.values()):
+        raise ValueError("no finite limit given: the minimum time is 0 (set at least one of the limits)")
+    return Limits(**{name: jnp.asarray(v) for name, v in values.items()})
+
+
+def check_problem(path, lim: Limits, joint_path, degree: int | None, concrete: bool) -> int:
+    """Check a problem of :func:`~gdmp_jax.min_time.min_time_phase` on the host; return its degree.
+
+    ``degree`` defaults to 2 when a jerk limit is finite, else 1; when traced (``concrete``
+    false) nothing can be read and it must be given.
+
+    Raises
+    ------
+    ValueError
+        Joint limits without a joint path, a non-positive ``s_f``, a jerk limit with
+        ``degree = 1``, or no ``degree`` when traced.
+    """
+    if not concrete:
+        if degree is None:
+            raise ValueError("degree must be given when min_time_phase is traced (1 without a jerk limit, 2 with one)")
+        return degree
+    joint_limited = np.any(np.isfinite(np.asarray(lim.joint_v))) or np.any(np.isfinite(np.asarray(lim.joint_a)))
+    if joint_path is None and joint_limited:
+        raise ValueError("joint limits (joint_v, joint_a) are set but no joint_path q*(s) is given")
+    if np.any(np.asarray(path.s_f) <= 0):
+        raise ValueError(f"path.s_f must be > 0, got {np.min(np.asarray(path.s_f)):g}")
+    jerk_limited = bool(np.any(np.isfinite(np.asarray(lim.sdddot))))
+    degree = (2 if jerk_limited else 1) if degree is None else degree
+    if jerk_limited and degree == 1:
+        raise ValueError("a jerk limit (sdddot) needs degree=2: with degree=1 sddot jumps")
+    return degree
+
+
+def active_groups(lim: Limits, has_joint_path: bool, concrete: bool) -> tuple[str, ...]:
+    """The constraint groups to evaluate: those with a finite limit somewhere in the batch.
+
+    When traced every group is kept (an ``inf`` limit then gives a ratio of 0); the joint groups
+    need a joint path.
+    """
+    groups = CONSTRAINTS if has_joint_path else CONSTRAINTS[:5]
+    if not concrete:
+        return groups
+    return tuple(name for name in groups if np.any(np.isfinite(np.asarray(getattr(lim, name)))))
+
