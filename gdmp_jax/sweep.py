@@ -73,9 +73,10 @@ def _chunk_size(total: int, config: LoopConfig, robot=None) -> int:
     """Loops per device call: the whole grid on an accelerator when a quarter of its memory holds
     it (a loop carries its delay line and a few hundred numbers), else as many as fit; 4,096 on
     the CPU, where the calls are long enough for a progress bar to be worth following, and
-    behind a robot model (the MJX Panda), whose state this estimate does not cover."""
+    behind a robot model (the MJX Panda), whose state this estimate does not cover; the ideal
+    robot (None or ``name == "ideal"``) has none."""
     device = jax.devices()[0]
-    if device.platform == "cpu" or robot is not None:  # a robot's state (MJX data) is not estimated here
+    if device.platform == "cpu" or getattr(robot, "name", "ideal") != "ideal":  # a model's state is not estimated
         return 4096
     per_loop = 8 * (6 * (int(round(config.max_delay / config.dt)) + 1) + 512)
     memory = (device.memory_stats() or {}).get("bytes_limit", 16 * 2**30) * len(jax.local_devices())

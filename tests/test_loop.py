@@ -62,3 +62,24 @@ def test_vec3_is_the_arithmetic_of_3_vectors():
     np.testing.assert_allclose(norm(a), np.linalg.norm(u, axis=0), rtol=1e-14)
     np.testing.assert_array_equal(np.stack(list(where(s > 0, a, 0.0))), np.where(s > 0, u, 0.0))
     assert bool(np.all(all_finite(a))) and not bool(np.all(all_finite(a / 0.0 * 0.0)))
+
+
+def test_sweep_chunks_the_ideal_robot_like_no_robot_on_an_accelerator(monkeypatch):
+    """On an accelerator a grid of ideal-robot loops runs in one call whether the robot is given as
+    None or as the registry's ``IdealRobot()`` (what ``gdmp sweep --robot ideal`` passes); a robot
+    model (its state not estimated) is chunked by 4,096."""
+    import gdmp_jax.sweep as sweep
+
+    class Accelerator:
+        platform = "gpu"
+
+        def memory_stats(self):
+            return {"bytes_limit": 2**34}
+
+    monkeypatch.setattr(sweep.jax, "devices", lambda: [Accelerator()])
+    monkeypatch.setattr(sweep.jax, "local_devices", lambda: [Accelerator()])
+    model = type("Model", (), {"name": "panda"})()
+    config = LoopConfig()
+    assert sweep._chunk_size(38_400, config, None) == 38_400
+    assert sweep._chunk_size(38_400, config, IdealRobot()) == 38_400
+    assert sweep._chunk_size(38_400, config, model) == 4096
