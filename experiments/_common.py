@@ -82,6 +82,50 @@ def demonstration(filename=None):
     return demo.t, demo.y
 
 
+def one_task(y):
+    """The task of every method of a comparison: the demonstration's first and last points.
+
+    Parameters
+    ----------
+    y : (N, 3) the raw demonstration.
+
+    Returns
+    -------
+    :class:`gdmp_jax.primitives.Task` with ``start = y[0]``, ``goal = y[-1]``.
+    """
+    import jax.numpy as jnp
+
+    from gdmp_jax.primitives import Task
+
+    return Task(start=jnp.asarray(y[0]), goal=jnp.asarray(y[-1]))
+
+
+def fit_for_task(names, t, y, delta):
+    """Every method of ``names`` fitted to ``(t, y)`` so that its path can end at :func:`one_task`'s goal.
+
+    The GDMP is fitted with ``append_last=True``: spatial sampling appends the final raw point
+    (a last chord shorter than ``delta``), so its path ends exactly at ``y[-1]`` and the goal
+    scaling of eq. (9) to :func:`one_task` is the identity on every axis. Without it the path
+    ends up to ``delta`` before ``y[-1]``, and the alternative, scaling it to ``y[-1]`` by eq.
+    (9), stretches the whole path by that shortfall over each axis's span: a path error that
+    is not the method's, and an arbitrary ``eta`` on an axis where the demonstration ends
+    almost where it starts (the ``curve`` demonstration's x, the welding seam's z). The other
+    methods reach the goal they are given by their own goal terms (:func:`one_task`).
+
+    Parameters
+    ----------
+    names : methods of :mod:`gdmp_jax.primitives`. t : (N,) [s]. y : (N, 3) [m].
+    delta : the GDMP's spatial period [m] (every method reads the options it declares).
+
+    Returns
+    -------
+    dict name -> fitted parameters.
+    """
+    from gdmp_jax import primitives as P
+
+    return {name: P.fit(name, t, y, delta=delta, append_last=True) for name in names}
+
+
 def best_time(fn, repeat: int = 3) -> float:
     """Best wall time of ``fn()`` over ``repeat`` runs (``fn`` must block until done)."""
     best = float("inf")

@@ -70,23 +70,20 @@ def loop_rate(path, batch, steps, robot=None, repeat=2, with_results=False):
     return (rate, results) if with_results else rate
 
 
-def mjx_step_rate(batch, steps, impl="jax", joint_limits=False, repeat=2):
-    """The raw ``mjx.step`` rate of the Panda at home (the same model and options as
-    :class:`~gdmp_jax.robot.panda.PandaRobot`), batched by ``vmap``."""
-    import mujoco
+def mjx_step_rate(batch, steps, robot, repeat=2):
+    """The raw ``mjx.step`` rate of ``robot``'s own MuJoCo model (its implementation, options and
+    timestep) from home, batched by ``vmap``: the position arm's servos hold home, the torque
+    arm's motors get zero torque."""
     from mujoco import mjx
 
-    from gdmp_jax.robot.panda import HOME, MODEL_PATH
+    from gdmp_jax.robot.panda import HOME
 
-    model = mujoco.MjModel.from_xml_path(MODEL_PATH)
-    model.opt.timestep = 1e-3
-    if not joint_limits:
-        model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
-    mx = mjx.put_model(model, impl=impl)
+    mx, impl = robot.model, robot.impl
+    hold = jnp.asarray(HOME) if robot.name == "panda-position" else jnp.zeros(len(HOME))
 
     def roll(_):
-        d = mjx.make_data(model if impl == "warp" else mx, impl=impl)
-        d = d.replace(qpos=jnp.asarray(HOME, d.qpos.dtype), ctrl=jnp.asarray(HOME, d.ctrl.dtype))
+        d = mjx.make_data(robot.mj_model if impl == "warp" else mx, impl=impl)
+        d = d.replace(qpos=jnp.asarray(HOME, d.qpos.dtype), ctrl=hold.astype(d.ctrl.dtype))
         return jax.lax.scan(lambda d_, _: (mjx.step(mx, d_), None), d, None, length=steps)[0].qpos
 
     rolls = jax.vmap(roll)
@@ -293,6 +290,8 @@ def main() -> None:
     ap.add_argument("--mjx-batches", type=int, nargs="*", default=[64])
     ap.add_argument("--steps", type=int, default=2000)
     ap.add_argument("--mjx-steps", type=int, default=200)
+    ap.add_argument("--robot", default="panda", choices=["panda", "panda-position"],
+                    help="the MJX arm of the MJX rows (panda: torque controlled; panda-position: position actuators)")
     ap.add_argument("--mjx-impls", nargs="+", default=["jax"], choices=["jax", "warp"],
                     help="MJX implementations of the Panda (warp: MuJoCo Warp, needs warp-lang)")
     ap.add_argument("--mjx-solver", nargs="+", default=["off"], choices=["off", "on"],
@@ -309,7 +308,8 @@ def main() -> None:
     path = path64 = fit_model(demo.t, demo.y, 0.006).path
     if args.float32:
         path = jax.tree.map(lambda x: x.astype(jnp.float32) if jnp.issubdtype(x.dtype, jnp.floating) else x, path)
-    rows = {"devices": len(jax.devices()), "dtype": str(path.weights.dtype), "pure_jax": {}, "mjx": {}}
+    rows = {"devices": len(jax.devices()), "dtype": str(path.weights.dtype), "robot": args.robot, "pure_jax": {},
+            "mjx": {}}
     print(f"{'robot':<12}{'batch':>8}{'steps/s':>14}{'raw mjx.step/s':>16}{'ratio':>8}")
     for batch in args.batches:
         rate = loop_rate(path, batch, args.steps)
@@ -320,9 +320,9 @@ def main() -> None:
             for batch in args.mjx_batches:
                 results = {}
                 for impl in args.mjx_impls:
-                    robot = robots.build("panda", path, dt=1e-3, impl=impl, joint_limits=solver == "on")
+                    robot = robots.build(args.robot, path, dt=1e-3, impl=impl, joint_limits=solver == "on")
                     rate, results[impl] = loop_rate(path, batch, args.mjx_steps, robot=robot, with_results=True)
-                    raw = mjx_step_rate(batch, args.mjx_steps, impl=impl, joint_limits=solver == "on")
+                    raw = mjx_step_rate(batch, args.mjx_steps, robot)
                     row = {"closed_loop_steps_per_s": rate, "raw_mjx_step_per_s": raw, "ratio": rate / raw}
                     if impl != args.mjx_impls[0]:  # against the first implementation, same loops, same run
                         base = rows["mjx"][f"{args.mjx_impls[0]}_solver_{solver}"][batch]

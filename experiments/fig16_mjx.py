@@ -4,8 +4,11 @@ stability map swept in the time domain on the MJX Panda.
 Sect. 7.2 models the finite bandwidth of the robot's position control as a pure delay t0. Here:
 
 1. Identification. Sinusoidal TCP commands ``y0 + A sin(w t) e_x`` (A = 5 mm) at several
-   frequencies drive :class:`gdmp_jax.robot.panda.PandaRobot` (differential IK and the position
-   actuators, no human force), all frequencies in one vmapped scan. A least-squares sine fit of
+   frequencies drive the registered ``--robot`` (default ``panda``: the torque-controlled arm of
+   :mod:`gdmp_jax.robot.panda_torque`, differential IK and a joint impedance with gravity and
+   Coriolis compensation; no human force), all frequencies in one vmapped scan. The robots of
+   ``--compare`` (default ``panda-position``, the position-actuator arm) are identified the same
+   way and reported under ``compared``. A least-squares sine fit of
    the TCP response over the settled part gives the gain |G(jw)| and phase of each. Two models
    are fitted: the equivalent delay ``t_eq(w) = -phase / w`` (Sect. 7.2's model, read at the
    loop's crossover) and a first-order lag with dead time, ``G = e^{-t0 s} / (tau s + 1)``
@@ -16,12 +19,15 @@ Sect. 7.2 models the finite bandwidth of the robot's position control as a pure 
    when the tail rms of sdot exceeds 1 % of its peak, as in ``fig16_phase_margin.py``. This is
    compared with PM < 0 of eq. (41) at the identified t_eq, and with PM < 0 of the loop gain
    with the fitted lag model (crossover found on a frequency grid). The agreement is the
-   fraction of grid points classified the same way.
+   fraction of grid points classified the same way. The same loops on the ideal robot behind a
+   pure delay t_eq (``ideal_robot_at_t_eq``) separate the arm from the model: where eq. (41)
+   and the ideal robot already disagree, the delay model is exact and the difference is the loop's.
 
 Writes ``fig16_mjx.json`` and ``fig16_mjx.png`` (the margin map at t_eq with the MJX
 oscillation boundary drawn over it) to ``--out`` (default ``results/``).
 
-Usage: python experiments/fig16_mjx.py [--n 8] [--duration 8] [--out DIR]
+Usage: python experiments/fig16_mjx.py [--n 8] [--duration 8] [--robot panda] [--compare panda-position]
+[--out DIR]
 """
 
 import argparse
@@ -41,7 +47,7 @@ from gdmp_jax import robot as robots
 from gdmp_jax.stability import margins
 from gdmp_jax.sweep import margin_map, sweep_loops
 
-K_H, B_H = 300.0, 10.0
+K_H, B_H = 1500.0, 10.0
 FREQUENCIES = np.array([5.0, 10.0, 20.0, 40.0, 80.0])  # rad/s, around the loops' crossovers
 AMPLITUDE = 0.005
 DT = 1e-3
@@ -105,6 +111,9 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=8.0, help="simulated time per loop [s]")
     ap.add_argument("--kh", type=float, default=K_H, help="human stiffness [N/m]")
     ap.add_argument("--bh", type=float, default=B_H, help="human damping [N s/m]")
+    ap.add_argument("--robot", default="panda", choices=robots.NAMES, help="the robot identified and swept")
+    ap.add_argument("--compare", nargs="*", default=["panda-position"], choices=robots.NAMES,
+                    help="robots only identified, for comparison (none: --compare with no name)")
     ap.add_argument("--out", default=None, help="output folder (default results/)")
     args = ap.parse_args()
     if args.out:
@@ -113,11 +122,16 @@ def main() -> None:
 
     demo = make_demo("insertion")
     path = fit_model(demo.t, demo.y, 0.006).path
-    robot = robots.build("panda", path, dt=DT)
+    robot = robots.build(args.robot, path, dt=DT)
     start = time.perf_counter()
     gains, phases = frequency_response(robot, jnp.asarray(path.start), FREQUENCIES)
     identification_s = time.perf_counter() - start
     t_eq = -phases / FREQUENCIES
+    compared = {}
+    for name in args.compare:
+        g, p = frequency_response(robots.build(name, path, dt=DT), jnp.asarray(path.start), FREQUENCIES)
+        compared[name] = {"gain": g.tolist(), "phase_deg": np.degrees(p).tolist(),
+                          "equivalent_delay_s": (-p / FREQUENCIES).tolist()}
     t0_fit, tau_fit = fit_lag(FREQUENCIES, gains, phases)
 
     m, b = np.linspace(0.2, 4, args.n), np.linspace(1.7, 34, args.n)
@@ -136,22 +150,32 @@ def main() -> None:
     unstable = (oscillation > 0.01) | ~loops["finite"]
 
     t_map = float(np.median(delay_at_crossover))
+    # the same loops on the ideal robot behind a pure delay t_map (whole steps): how far eq. (41)
+    # is from the time domain when the delay model is exact (no arm at all)
+    t_ideal = max(round(t_map / DT), 1) * DT
+    ideal = sweep_loops(path, {"m": m, "b": b}, LoopConfig(duration=args.duration, dt=DT),
+                        fixed=dict(k_h=args.kh, b_h=args.bh, speed=0.15, s_stop=0.3, t0=t_ideal))
+    ideal_unstable = (ideal["sdot_tail_rms"] / np.maximum(ideal["sdot_peak"], 1e-12) > 0.01) | ~ideal["finite"]
     grid = {"m": m, "b": b, "t0": [t_map], "k_h": [args.kh], "b_h": [args.bh]}
     figure = plot_maps(margin_map(grid), "phase_margin", where("fig16_mjx.png"),
                        overlay={"values": oscillation[:, :, None, None, None], "level": 0.01,
                                 "label": "MJX Panda oscillation boundary"},
-                       title=f"t_eq {1e3 * t_map:.1f} ms; white: MJX boundary")
+                       title=f"{args.robot}: t_eq {1e3 * t_map:.1f} ms; white: MJX boundary")
     write_json(where("fig16_mjx.json"), {
         "human": {"k_h": args.kh, "b_h": args.bh},
         "identification": {"frequencies_rad_s": FREQUENCIES.tolist(), "gain": gains.tolist(),
                            "phase_deg": np.degrees(phases).tolist(), "equivalent_delay_s": t_eq.tolist(),
-                           "lag_model": {"t0_s": t0_fit, "tau_s": tau_fit}, "wall_s": identification_s},
+                           "lag_model": {"t0_s": t0_fit, "tau_s": tau_fit}, "wall_s": identification_s,
+                           "robot": args.robot, "compared": compared},
         "grid": {"m": m.tolist(), "b": b.tolist(), "duration_s": args.duration},
         "mjx_oscillating_fraction": float(np.mean(unstable)),
         "eq41_equivalent_delay": {"delay_at_crossover_s": {"min": float(delay_at_crossover.min()),
                                                            "max": float(delay_at_crossover.max())},
                                   "unstable_fraction": float(np.mean(pm_delay < 0)),
                                   "agreement_with_mjx": float(np.mean((pm_delay < 0) == unstable))},
+        "ideal_robot_at_t_eq": {"t0_s": t_ideal, "oscillating_fraction": float(np.mean(ideal_unstable)),
+                                "agreement_with_mjx": float(np.mean(ideal_unstable == unstable)),
+                                "agreement_with_eq41": float(np.mean(ideal_unstable == (pm_delay < 0)))},
         "lag_model": {"unstable_fraction": float(np.mean(pm_lag < 0)),
                       "agreement_with_mjx": float(np.mean((pm_lag < 0) == unstable))},
         "sweep_wall_s": sweep_s,

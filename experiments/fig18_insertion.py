@@ -2,7 +2,10 @@
 classical DMP and gravity compensation (Sect. 7.3), all in the same closed loop.
 
 The demonstration moves over a hole, pauses, then moves down. At run time the goal moves to each
-of four holes (a 2x2 grid around the demonstrated goal, ``--holes`` apart). The human's intention
+of four holes (a 2x2 grid around the demonstration's final point, ``--holes`` apart); every
+method starts at the demonstration's first point and is sent to the same hole
+(``_common.one_task``; the GDMP is fitted with ``append_last=True``, so its path ends at the
+final point, ``_common.fit_for_task``). The human's intention
 moves along the demonstrated path, scaled to the selected hole, at ``--speed`` and pushes the hand
 along it (a spring-damper, three arms: K_h, B_h = 300/10, 800/20, 2000/30; tremor 0.5 N, three
 seeds per hole and arm: 36 loops per method, one vmapped call each). Each method guides the hand
@@ -13,16 +16,23 @@ as :mod:`gdmp_jax.guides` says. Measured per method:
 - normal_force_mean_N: mean (||F_h|| - |F_h . v_hat|), v_hat the direction of the hand's velocity
   (the force that does not drive the motion; all of it while the hand stands still);
 - completion_time_s: mean arrival time of the completed loops;
-- reversible: a human who turns back halfway (four holes, the middle arm) brings the hand, after
-  it has left the start by more than 5 cm, back to within 2 cm of the start in at least three of
-  the four runs (a hand that never left the start is not reversible: nothing was reversed).
+- reversible: a human who turns back halfway (four holes, the middle arm) brings the method's
+  reference (``y_ref``, the primitive read at its phase), after it has left the start by more than
+  5 cm, back to within 2 cm of the start in at least three of the four runs. A reference that
+  never left the start is not reversible (nothing was reversed), and the hand does not count: a
+  compliant hand is dragged back by the human whatever the primitive does. Gravity compensation
+  has no reference: there the free hand is measured.
+
+The table of Fig. 19b (reversibility, task completion, guidance) is derived with the thresholds
+in ``THRESHOLDS``; :func:`compare` runs the whole figure on any demonstration.
 
 The robot follows its command behind a delay ``--t0`` (10 ms by default, the order of the Panda's
 position-control bandwidth, Sect. 7.2), so the tracking error ``e`` is not zero; ``--robot panda``
 puts the MJX Panda behind the same delay.
 
-Usage: python experiments/fig18_insertion.py [--demo FILE] [--out DIR] [--robot ideal|panda]
-       [--holes 0.05] [--speed 0.1] [--duration 14]
+Usage: python experiments/fig18_insertion.py [--demo FILE] [--delta D] [--out DIR]
+       [--robot ideal|panda|...] [--holes 0.05] [--speed 0.1] [--duration 14] [--t0 0.01]
+       [--time-one-call]
 """
 
 import argparse
@@ -32,9 +42,8 @@ import time
 import jax
 import jax.numpy as jnp
 import numpy as np
-from _common import demonstration, out_path, write_json
+from _common import demonstration, fit_for_task, one_task, out_path, write_json
 
-from gdmp_jax import primitives as P
 from gdmp_jax import robot as robots
 from gdmp_jax.guides import METHODS, guide
 from gdmp_jax.loop import LoopConfig, loop_params, simulate
@@ -43,6 +52,9 @@ HUMANS = ((300.0, 10.0), (800.0, 20.0), (2000.0, 30.0))
 SEEDS = (0, 1, 2)
 RETURN_RADIUS = 0.02
 LEAVE_RADIUS = 0.05
+#: Fig. 19b: task completion if at least 75 % of the loops arrive; guidance if the mean force
+#: off the motion is at most 2 N; reversible if at least 3 of the 4 reversed runs return.
+THRESHOLDS = {"completed_fraction": 0.75, "normal_force_mean_N": 2.0, "returned_fraction": 0.75}
 
 
 def finite_or_none(value):
@@ -54,11 +66,6 @@ def finite_or_none(value):
 def holes_around(goal, spacing):
     offsets = np.array([[-1, -1, 0], [-1, 1, 0], [1, -1, 0], [1, 1, 0]]) * spacing / 2
     return np.asarray(goal) + offsets
-
-
-def fit_methods(t, y, delta):
-    return {name: P.fit(name, t, y, delta=delta)
-            for name in METHODS if name != "gc"}
 
 
 def normal_force(record, dt):
@@ -79,34 +86,89 @@ def batch(path, holes, speed, t0, s_turn=np.inf, humans=HUMANS, seeds=SEEDS):
     return params, goals
 
 
-def vmapped(name, fitted, path, config, robot):
-    """``(params, goals) -> LoopMetrics`` of method ``name``, vmapped over the batch."""
+def vmapped(name, fitted, path, start, config, robot):
+    """``(params, goals) -> LoopMetrics`` of method ``name`` from ``start`` to each goal, vmapped
+    over the batch."""
     def one(p, goal):
-        return simulate(path, p, config, goal=goal, robot=robot, guide=guide(name, fitted.get(name), path.start, goal))
+        return simulate(path, p, config, start=start, goal=goal, robot=robot,
+                        guide=guide(name, fitted.get(name), start, goal))
 
     return jax.vmap(one)
 
 
-def run(name, fitted, path, holes, config, robot, speed, t0, s_turn=np.inf, humans=HUMANS, seeds=SEEDS):
+def run(name, fitted, path, start, holes, config, robot, speed, t0, s_turn=np.inf, humans=HUMANS, seeds=SEEDS):
     """One vmapped call over holes x humans x seeds; returns metrics and records."""
     params, goals = batch(path, holes, speed, t0, s_turn, humans, seeds)
-    start = time.perf_counter()
-    out = jax.block_until_ready(jax.jit(vmapped(name, fitted, path, config, robot))(params, goals))
-    return out, time.perf_counter() - start, goals
+    began = time.perf_counter()
+    out = jax.block_until_ready(jax.jit(vmapped(name, fitted, path, start, config, robot))(params, goals))
+    return out, time.perf_counter() - began, goals
 
 
-def one_call(fitted, path, holes, config, robot, speed, t0):
+def one_call(fitted, path, start, holes, config, robot, speed, t0):
     """Every method x holes x humans x seeds as one compiled call (metrics only): the wall time
     of the first call (with compilation) and of the second."""
     params, goals = batch(path, holes, speed, t0)
     config = config._replace(record=False)
-    every = jax.jit(lambda p, g: {name: vmapped(name, fitted, path, config, robot)(p, g) for name in METHODS})
+    every = jax.jit(lambda p, g: {name: vmapped(name, fitted, path, start, config, robot)(p, g) for name in METHODS})
     walls = []
     for _ in range(2):
         start = time.perf_counter()
         jax.block_until_ready(every(params, goals))
         walls.append(time.perf_counter() - start)
     return {"loops": len(METHODS) * int(goals.shape[0]), "first_call_s": walls[0], "second_call_s": walls[1]}
+
+
+def table(methods):
+    """Fig. 19b: each method's booleans under ``THRESHOLDS``."""
+    return {name: {"reversibility": m["reversible"],
+                   "task completion": m["completed_fraction"] >= THRESHOLDS["completed_fraction"],
+                   "guidance (force off the motion)": m["normal_force_mean_N"] is not None
+                   and m["normal_force_mean_N"] <= THRESHOLDS["normal_force_mean_N"]}
+            for name, m in methods.items()}
+
+
+def measure(name, fitted, path, task, holes, config, robot, speed, t0, humans=HUMANS, seeds=SEEDS):
+    """Method ``name`` on holes x humans x seeds and reversed (the middle arm, seed 0):
+    ``(metrics, records, wall time of the first call)``."""
+    out, wall, _ = run(name, fitted, path, task.start, holes, config, robot, speed, t0, humans=humans, seeds=seeds)
+    back, _, _ = run(name, fitted, path, task.start, holes, config, robot, speed, t0, s_turn=0.5 * float(path.s_f),
+                     humans=HUMANS[1:2], seeds=SEEDS[:1])
+    arrived = np.asarray(out.goal_time) < config.duration
+    followed = back.trajectory.y_m if name == "gc" else back.trajectory.y_ref
+    away = np.linalg.norm(np.asarray(followed) - np.asarray(task.start), axis=-1)
+    returned = (away.max(axis=-1) > LEAVE_RADIUS) & (away[:, -1] < RETURN_RADIUS)
+    return {
+        "completed_fraction": float(np.mean(arrived)),
+        "error_mean_m": finite_or_none(np.mean(out.tracking_error)),
+        "normal_force_mean_N": finite_or_none(np.mean(normal_force(out.trajectory, config.dt))),
+        "completion_time_s": float(np.mean(np.asarray(out.goal_time)[arrived])) if arrived.any() else None,
+        "reversible": bool(np.mean(returned) >= THRESHOLDS["returned_fraction"]),
+        "returned_fraction": float(np.mean(returned)),
+        "finite": bool(np.all(out.finite)),
+    }, out.trajectory, wall
+
+
+def compare(t, y, delta=0.006, robot="ideal", holes=0.05, speed=0.1, duration=14.0, t0=0.01, humans=HUMANS, seeds=SEEDS):
+    """Fig. 18-19 on the demonstration ``(t, y)``: ``(result for the JSON, records, context)``,
+    ``context`` the fitted methods, the GDMP path, the task, the holes, the loop config and the robot."""
+    task = one_task(y)
+    fitted = fit_for_task([name for name in METHODS if name != "gc"], t, y, delta)
+    path = fitted["gdmp"].path
+    grid = holes_around(task.goal, holes)
+    arm = None if robot == "ideal" else robots.build(robot, path, dt=1e-3)
+    config = LoopConfig(duration=duration, record=True)
+    methods, records, walls = {}, {}, {}
+    for name in METHODS:
+        methods[name], records[name], walls[name] = measure(name, fitted, path, task, grid, config, arm, speed, t0,
+                                                            humans, seeds)
+        m = methods[name]
+        print(f"{name:<6} completed {m['completed_fraction']:.2f}  |e| {m['error_mean_m']} m  F_n {m['normal_force_mean_N']} N"
+              f"  T {m['completion_time_s']}  reversible {m['reversible']}  finite {m['finite']}"
+              f"  ({walls[name]:.1f} s for {len(grid) * len(humans) * len(seeds)} loops incl. compilation)")
+    result = {"methods": methods, "table": table(methods), "thresholds": THRESHOLDS, "robot": robot, "t0_s": t0,
+              "delta": delta, "start": np.asarray(task.start).tolist(), "holes": grid.tolist(), "humans": humans,
+              "seeds": list(seeds), "time_limit_s": duration, "speed_m_s": speed, "wall_s_per_method": walls}
+    return result, records, (fitted, path, task, grid, config, arm)
 
 
 def main() -> None:
@@ -124,44 +186,17 @@ def main() -> None:
     args = ap.parse_args()
     t, y = demonstration(args.demo)
     os.makedirs(args.out, exist_ok=True)
-    fitted = fit_methods(t, y, args.delta)
-    path = fitted["gdmp"].path
-    holes = holes_around(path.goal, args.holes)
-    robot = None if args.robot == "ideal" else robots.build(args.robot, path, dt=1e-3)
-    config = LoopConfig(duration=args.duration, record=True)
-    methods, records, walls = {}, {}, {}
-    for name in METHODS:
-        out, wall, goals = run(name, fitted, path, holes, config, robot, args.speed, args.t0)
-        back, _, _ = run(name, fitted, path, holes, config, robot, args.speed, args.t0, s_turn=0.5 * float(path.s_f),
-                         humans=HUMANS[1:2], seeds=SEEDS[:1])
-        arrived = np.asarray(out.goal_time) < args.duration
-        away = np.linalg.norm(np.asarray(back.trajectory.y_m) - np.asarray(path.start), axis=-1)
-        returned = (away.max(axis=-1) > LEAVE_RADIUS) & (away[:, -1] < RETURN_RADIUS)
-        methods[name] = {
-            "completed_fraction": float(np.mean(arrived)),
-            "error_mean_m": finite_or_none(np.mean(out.tracking_error)),
-            "normal_force_mean_N": finite_or_none(np.mean(normal_force(out.trajectory, config.dt))),
-            "completion_time_s": float(np.mean(np.asarray(out.goal_time)[arrived])) if arrived.any() else None,
-            "reversible": bool(np.mean(returned) >= 0.75),
-            "returned_fraction": float(np.mean(returned)),
-            "finite": bool(np.all(out.finite)),
-        }
-        records[name] = out.trajectory
-        walls[name] = wall
-        m = methods[name]
-        print(f"{name:<6} completed {m['completed_fraction']:.2f}  |e| {m['error_mean_m']} m  F_n {m['normal_force_mean_N']} N"
-              f"  T {m['completion_time_s']}  reversible {m['reversible']}  finite {m['finite']}"
-              f"  ({wall:.1f} s for 36 loops incl. compilation)")
-    files = plot(records, methods, np.asarray(y), args.out)
-    result = {"methods": methods, "robot": args.robot, "t0_s": args.t0, "holes": holes.tolist(), "humans": HUMANS, "seeds": list(SEEDS),
-              "time_limit_s": args.duration, "speed_m_s": args.speed, "wall_s_per_method": walls, "figures": files}
+    result, records, (fitted, path, task, holes, config, robot) = compare(
+        t, y, args.delta, args.robot, args.holes, args.speed, args.duration, args.t0)
+    result["figures"] = plot(records, result, np.asarray(y), args.out)
     if args.time_one_call:
-        result["one_call"] = one_call(fitted, path, holes, config, robot, args.speed, args.t0)
+        result["one_call"] = one_call(fitted, path, task.start, holes, config, robot, args.speed, args.t0)
         print("one call:", result["one_call"])
     write_json(os.path.abspath(os.path.join(args.out, "fig19.json")), result)
 
 
-def plot(records, methods, demo_y, out_dir):
+def plot(records, result, demo_y, out_dir):
+    """Fig. 18 (executions), Fig. 19a (error, force off the motion) and Fig. 19b (the table)."""
     from matplotlib.figure import Figure
 
     from gdmp_jax.plots import equal_axes_3d, save_figure, subplots
@@ -180,6 +215,7 @@ def plot(records, methods, demo_y, out_dir):
     fig.suptitle("Fig. 18: executions (first hole, first arm, seed 0), coloured by the human force")
     files.append(save_figure(fig, os.path.join(out_dir, "fig18_executions.png"), tight=False))
 
+    methods, rows = result["methods"], result["table"]
     names = list(methods)
     fig, axes = subplots(1, 2, figsize=(10, 3.5))
     axes[0].bar(names, [1e3 * (methods[n]["error_mean_m"] or np.nan) for n in names])
@@ -190,12 +226,11 @@ def plot(records, methods, demo_y, out_dir):
 
     fig, ax = subplots(figsize=(8, 0.6 + 0.4 * len(names)))
     ax.axis("off")
-    cells = [["yes" if methods[n]["reversible"] else "no", "yes" if methods[n]["completed_fraction"] >= 0.75 else "no",
-              f"{methods[n]['completed_fraction']:.2f}"] for n in names]
-    ax.table(cellText=cells, rowLabels=names, colLabels=["reversibility", "task completion (>= 75 %)", "completed"],
-             loc="center").scale(1, 1.4)
-    ax.set_title("Fig. 19b (reversible: out by > 5 cm, then back within 2 cm of the start, in >= 3 of 4 runs)",
-                 fontsize=8)
+    columns = list(rows[names[0]])
+    cells = [["yes" if rows[n][c] else "no" for c in columns] + [f"{methods[n]['completed_fraction']:.2f}"] for n in names]
+    ax.table(cellText=cells, rowLabels=names, colLabels=columns + ["completed"], loc="center").scale(1, 1.4)
+    ax.set_title("Fig. 19b (reversible: out by > 5 cm, then back within 2 cm of the start, in >= 3 of 4 runs; "
+                 "completion: >= 75 %; guidance: mean ||F_h|| - |F_t| <= 2 N)", fontsize=7)
     files.append(save_figure(fig, os.path.join(out_dir, "fig19b_table.png"), bbox_inches="tight"))
     return files
 

@@ -5,7 +5,7 @@ slow drift) or a motion along a geometric curve (a straight line or a cubic Bezi
 timed by a minimum-jerk law ``10u^3 - 15u^4 + 6u^5``. Physiological tremor (8-12 Hz,
 band-limited, seeded) of a chosen peak amplitude is added on top, as in a real recording.
 
-Two embedded demonstrations:
+The embedded demonstrations:
 
 ``"insertion"``
     Rest 2 s, curved approach to a point over a hole, pause 4 s (drifting 2 mm), straight
@@ -15,6 +15,14 @@ Two embedded demonstrations:
 ``"welding"``
     A seam over four sections of a plate (Fig. 20a): four straight welds in the plate's plane
     ``z = 0.15 m``, a 1 s pause at each corner (about 15 s, 0.8 m).
+``"lemniscate"``
+    Rest 1 s, five eighths of a figure eight (a lemniscate of Bernoulli, 0.15 m half width:
+    from its right tip to the crossing, a 2 s pause there, then round the left lobe) climbing
+    0.1 m, rest 1 s (about 10 s, 0.5 m); its start and goal differ on every axis.
+
+``pause`` sets the length of the pauses (the insertion's over the hole, the curve's midway, the
+welding's at each corner, the lemniscate's at the crossing); the drift of the insertion's pause
+stays 2 mm in all.
 """
 
 from __future__ import annotations
@@ -23,12 +31,15 @@ from typing import NamedTuple
 
 import numpy as np
 
-__all__ = ["Demonstration", "make_demo", "with_orientation", "DEMO_KINDS", "HAND_DOWN"]
+__all__ = ["Demonstration", "make_demo", "with_orientation", "DEMO_KINDS", "PAUSES", "HAND_DOWN"]
 
 #: The quaternion (w, x, y, z) of the Panda hand pointing down, ``diag(1, -1, -1)``.
 HAND_DOWN = (0.0, 1.0, 0.0, 0.0)
 
-DEMO_KINDS = ("insertion", "curve", "welding")
+DEMO_KINDS = ("insertion", "curve", "welding", "lemniscate")
+
+#: The pause of each kind [s] (``make_demo(..., pause=None)``).
+PAUSES = {"insertion": 4.0, "curve": 3.0, "welding": 1.0, "lemniscate": 2.0}
 
 
 class Demonstration(NamedTuple):
@@ -59,7 +70,18 @@ def _tremor(n: int, rate: float, amplitude: float, rng: np.random.Generator) -> 
     return amplitude * signal / np.max(np.abs(signal))
 
 
-def _segments(kind: str):
+def _lemniscate(a: float, centre, climb: float, turns):
+    """``u -> (n, 3)``: the lemniscate of Bernoulli of half width ``a`` from angle ``turns[0]``
+    to ``turns[1]`` (min-jerk in the angle), climbing ``climb`` per radian."""
+    def curve(u):
+        phi = turns[0] + _min_jerk(u) * (turns[1] - turns[0])
+        r = a / (1.0 + np.sin(phi) ** 2)
+        return np.asarray(centre) + np.stack([r * np.cos(phi), r * np.sin(phi) * np.cos(phi), climb * phi], axis=-1)
+
+    return curve
+
+
+def _segments(kind: str, pause: float):
     """(duration [s], curve(u) -> (n, 3)) pairs; the curve of a rest is constant."""
     line = lambda a, b: (lambda u: np.asarray(a) + _min_jerk(u)[:, None] * (np.asarray(b) - np.asarray(a)))  # noqa: E731
     rest = lambda p, drift=(0.0, 0.0, 0.0): (lambda u: np.asarray(p) + u[:, None] * np.asarray(drift))  # noqa: E731
@@ -70,7 +92,7 @@ def _segments(kind: str):
         return [
             (2.0, rest(home)),
             (3.0, bezier([home, (0.45, 0.00, 0.55), (0.60, 0.10, 0.35), above])),
-            (4.0, rest(above, np.subtract(drifted, above))),
+            (pause, rest(above, np.subtract(drifted, above))),
             (2.0, line(drifted, hole)),
             (2.0, rest(hole)),
         ]
@@ -79,7 +101,7 @@ def _segments(kind: str):
         return [
             (2.0, rest(a)),
             (3.5, bezier([a, (0.70, -0.30, 0.35), (0.65, -0.10, 0.60), b])),
-            (3.0, rest(b)),
+            (pause, rest(b)),
             (3.5, bezier([b, (0.45, 0.10, 0.40), (0.20, 0.25, 0.45), c])),
             (2.0, rest(c)),
         ]
@@ -87,21 +109,29 @@ def _segments(kind: str):
         corners = [(0.40, -0.20, 0.15), (0.60, -0.20, 0.15), (0.60, 0.00, 0.15), (0.40, 0.00, 0.15), (0.40, 0.20, 0.15)]
         segments = [(2.0, rest(corners[0]))]
         for a, b in zip(corners[:-1], corners[1:]):
-            segments += [(2.0, line(a, b)), (1.0, rest(b))]
+            segments += [(2.0, line(a, b)), (pause, rest(b))]
         return segments + [(1.0, rest(corners[-1]))]
+    if kind == "lemniscate":
+        centre, climb = (0.50, 0.00, 0.30), 0.1 / (1.25 * np.pi)
+        first = _lemniscate(0.15, centre, climb, (0.0, 0.5 * np.pi))
+        second = _lemniscate(0.15, centre, climb, (0.5 * np.pi, 1.25 * np.pi))
+        return [(1.0, rest(first(np.zeros(1))[0])), (2.5, first), (pause, rest(second(np.zeros(1))[0])),
+                (3.5, second), (1.0, rest(second(np.ones(1))[0]))]
     raise ValueError(f"kind must be one of {DEMO_KINDS}, got {kind!r}")
 
 
-def make_demo(kind: str = "insertion", seed: int = 0, tremor: float = 0.0005, rate: float = 1000.0) -> Demonstration:
+def make_demo(kind: str = "insertion", seed: int = 0, tremor: float = 0.0005, rate: float = 1000.0,
+              pause: float | None = None) -> Demonstration:
     """Generate an embedded synthetic demonstration.
 
     Parameters
     ----------
-    kind : ``"insertion"`` or ``"curve"`` (see the module docstring).
+    kind : one of :data:`DEMO_KINDS` (see the module docstring).
     seed : seed of the tremor.
     tremor : peak tremor amplitude per axis [m] (0.5 mm by default; below the authors'
         Delta = 6 mm, so spatial sampling filters it out).
     rate : sampling rate [Hz] (1 kHz like the authors' recordings).
+    pause : length of the pauses [s] (default :data:`PAUSES`, the embedded demonstration).
 
     Returns
     -------
@@ -111,8 +141,10 @@ def make_demo(kind: str = "insertion", seed: int = 0, tremor: float = 0.0005, ra
         raise ValueError(f"rate must be > 0, got {rate}")
     if tremor < 0 or not np.isfinite(tremor):
         raise ValueError(f"tremor must be >= 0, got {tremor}")
+    if pause is not None and not (pause > 0 and np.isfinite(pause)):
+        raise ValueError(f"pause must be > 0, got {pause}")
     pieces = []
-    for duration, curve in _segments(kind):
+    for duration, curve in _segments(kind, PAUSES.get(kind, 0.0) if pause is None else float(pause)):
         n = int(round(duration * rate))
         pieces.append(curve(np.arange(n) / n))
     pieces.append(pieces[-1][-1:])  # the final sample closes the last segment

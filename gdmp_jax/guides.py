@@ -7,8 +7,8 @@ name        reference                                    phase
 gdmp        its arc-length path (the loop's default)     admittance (27) on ``s``
 rdmp        the RDMP path over normalised time ``x``     admittance (27) on ``x``; its tangent
                                                          ``dy/dx`` vanishes in the pauses
-aldmp       the ALDMP path over ``lambda``               admittance (27) on ``lambda``
-ssdmp       the classical DMP                            its own clock, speed factor ``nu``
+aldmp       the DMP in ``lambda``, integrated along it   admittance (27) on ``lambda``
+ssdmp       the classical DMP played in ``theta``        ``theta' = nu``, the speed factor
                                                          driven by the human force
 dmp         the classical DMP                            its own clock (canonical system)
 gc          none: gravity compensation, the hand a free  none
@@ -17,13 +17,16 @@ gc          none: gravity compensation, the hand a free  none
 
 Each primitive builds its own guide (:attr:`gdmp_jax.primitives.Primitive.guide`, in the
 primitive's file); a method installed or registered with a guide is one more name here.
-SSDMP's speed factor follows ``nu* = clip(1 + F_h . v_hat / F_0, 0, nu_max)`` with ``v_hat``
-the direction of the DMP's own velocity: pushing along the motion speeds it up, holding back
-slows it to a stop; it never runs backwards (``F_0 = 10 N``, ``nu_max = 3``, lag 50 ms).
-Gravity compensation is ``y'' = F_h - b_gc y'`` (unit mass, as eq. 28 takes ``F_h``). The
-classical DMP and SSDMP are played by a stiff position controller: ``F_h`` does not enter their
-transformation system (``Guide.force_gain = 0``); the human only pushes against them, and SSDMP
-reads that push in its speed factor.
+SSDMP (Nemec et al. 2018) plays its DMP in its own time ``theta' = nu`` with
+``nu* = clip(1 + F_h . t_hat / F_0, 0, nu_max)``, ``t_hat`` the DMP's path tangent ``dY/dtheta``
+(faded out where the DMP itself rests): pushing along the motion speeds it up, holding back stops
+it, releasing resumes it, and it never runs backwards (``F_0 = 10 N``, ``nu_max = 3``, lag 50 ms).
+Its reference is tracked by eq. (28) with ``F_h`` entering (compliant along and across the path).
+ALDMP is the classical DMP learned in the raw arc length ``lambda``, read at the ``lambda`` of the
+admittance (27), started one integration knot in (``lambda = 0`` is an equilibrium of (27):
+the DMP starts from rest, ``Y_l(0) = 0``). Gravity compensation is ``y'' = F_h - b_gc y'``
+(unit mass, as eq. 28 takes ``F_h``). The classical DMP is played by a stiff position controller: ``F_h`` does not enter its
+transformation system (``Guide.force_gain = 0``); the human only pushes against it.
 """
 
 from __future__ import annotations

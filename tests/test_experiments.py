@@ -5,7 +5,10 @@ import os
 import subprocess
 import sys
 
+import numpy as np
 import pytest
+
+from gdmp_jax.demos import make_demo
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -21,6 +24,9 @@ def test_fig09_measures_every_method_and_derives_its_table(tmp_path):
     run_script("fig09_min_time_comparison.py", tmp_path)
     result = json.loads((tmp_path / "fig09.json").read_text())
     assert result["T_star"] > 0 and set(result["limits"]) == {"task_vmax", "task_amax"}
+    # one task: T_f and every entry are measured to the demonstration's final point
+    assert np.allclose(result["goal"], make_demo("insertion").y[-1])
+    assert result["methods"]["gdmp"]["T_f"] is not None  # inf is written as null
     keys = {"T_f", "max_speed_ratio", "max_acc_ratio", "path_rms_m", "path_max_m"}
     assert {"gdmp", "dmp", "tcdmp", "rdmp", "dmp_p"} <= set(result["methods"])
     for name, m in result["methods"].items():
@@ -44,6 +50,9 @@ def test_fig18_writes_fig19_for_every_method(tmp_path, robot):
         assert keys <= set(m), name
     assert result["methods"]["gdmp"]["completed_fraction"] == 1.0 and result["methods"]["gdmp"]["reversible"]
     assert result["methods"]["rdmp"]["completed_fraction"] == 0.0
+    for name, row in result["table"].items():  # Fig. 19b, derived from the metrics
+        assert row["task completion"] == (result["methods"][name]["completed_fraction"] >= 0.75), name
+        assert row["reversibility"] == result["methods"][name]["reversible"], name
 
 
 def test_fig20_welding_guides_the_erring_hand(tmp_path):
@@ -54,6 +63,8 @@ def test_fig20_welding_guides_the_erring_hand(tmp_path):
     # force the classical DMP's own clock costs (Sect. 7.4, Fig. 20b third row)
     assert methods["gdmp"]["error_mean_m"] < methods["gc"]["error_mean_m"]
     assert methods["gdmp"]["force_mean_N"] < 0.2 * methods["dmp"]["force_mean_N"]
+    result = json.loads((tmp_path / "fig20.json").read_text())
+    assert all(result["table"].values()) and np.allclose(result["goal"], make_demo("welding", tremor=0.0).y[-1])
 
 
 def test_fig16_mjx_identifies_the_panda_and_compares_the_maps(tmp_path):

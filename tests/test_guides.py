@@ -59,7 +59,7 @@ def test_rdmp_stalls_where_its_tangent_vanishes_and_the_gdmp_completes(fitted):
 
 def test_only_phase_driven_methods_follow_a_human_who_turns_back(fitted):
     """The human turns back at half the path: the GDMP's phase returns to 0; the classical DMP
-    and SSDMP run on clocks that never go back (their canonical phase only decays)."""
+    and SSDMP run on clocks that never go back (x only decays; SSDMP's nu >= 0)."""
     path = fitted["gdmp"].path
     turn = dict(s_turn=0.5 * float(path.s_f))
     gdmp = run("gdmp", fitted, path, **turn)
@@ -69,8 +69,44 @@ def test_only_phase_driven_methods_follow_a_human_who_turns_back(fitted):
         g = guide(name, fitted[name], path.start, path.goal)
         out = simulate(path, params, LoopConfig(duration=9.0, record=True), guide=g)
         x = np.asarray(out.trajectory.s)
-        assert np.all(np.diff(x) <= 1e-12)  # never backwards
+        # never backwards: the DMP's canonical x only decays, SSDMP's played time only grows
+        assert np.all(np.diff(x) <= 1e-12) if name == "dmp" else np.all(np.diff(x) >= 0)
         assert float(out.effort) > 10 * float(gdmp.effort)  # the human fights the clock
+
+
+def test_a_human_who_holds_still_stops_ssdmp_and_it_resumes_when_released(fitted):
+    """SSDMP (Nemec et al. 2018): the human's intention stops at s = 0.2 m and holds there (a stiff
+    arm): nu -> 0, the hand stays within a few mm of the hold, the force stays bounded (F_0 = 10 N
+    sets nu* = 0 at about 10 N along the path). Released (no force), nu returns to 1."""
+    from gdmp_jax.path import evaluate
+    from gdmp_jax.primitives import LawInputs
+
+    path = fitted["gdmp"].path
+    params = loop_params(path, m=2.0, b=17.0, k_h=2000.0, b_h=30.0, speed=0.1, s_stop=0.2)
+    g = guide("ssdmp", fitted["ssdmp"], path.start, path.goal)
+    out = simulate(path, params, LoopConfig(duration=9.0, record=True), guide=g)
+    rec = out.trajectory
+    nu, y_m = np.asarray(rec.sdot), np.asarray(rec.y_m)
+    force = np.linalg.norm(np.asarray(rec.force), axis=-1)
+    hold = np.asarray(evaluate(path, 0.2, order=0)[0])
+    assert nu[-1] < 1e-3 and np.all(np.diff(np.asarray(rec.s)) >= 0)
+    assert np.linalg.norm(y_m[-1] - hold) < 8e-3 and np.linalg.norm(y_m[-1] - y_m[-2000]) < 1e-3
+    assert force[-2000:].max() < 20.0
+    # Released: the law alone, held for 1 s against its tangent by 30 N, then no force for 1 s.
+    the = g(params)
+    law, dt = the.law, 1e-3
+
+    def step(state, k):
+        ref = the.reference(law.phase(state))
+        unit = ref.tangent / jnp.maximum(jnp.linalg.norm(ref.tangent), 1e-12)
+        push = jnp.where(k < 1000, -30.0, 0.0) * unit
+        inputs = LawInputs(t=k * dt, y=ref.y, ydot=ref.ydot, reference=ref, force=push)
+        new = law.step(state, inputs, dt)
+        return new, new.nu
+
+    start = law.init()._replace(theta=jnp.asarray(3.0))  # mid-approach: the DMP moves
+    _, nus = jax.lax.scan(step, start, jnp.arange(2000))
+    assert float(nus[999]) < 1e-3 and float(nus[-1]) > 0.99
 
 
 def test_every_method_runs_finite_in_one_vmapped_call(fitted):

@@ -171,19 +171,25 @@ def test_gradients_refuse_warp_and_the_constraint_solver(insertion_model):
 
 
 def test_the_registry_builds_the_panda_as_the_sweep_and_the_experiments_did(insertion_model):
-    """``build("panda", path, dt=...)`` is the hand-made ``PandaRobot(dt, IK(path.start))`` of
-    ``gdmp sweep --robot panda`` and the experiments; with an orientation field the IK holds the
+    """``build("panda-position", path, dt=...)`` is the hand-made ``PandaRobot(dt, IK(path.start))`` of
+    ``gdmp sweep --robot panda-position`` and the experiments (``"panda"``: the torque arm at the same joints); with an orientation field the IK holds the
     rotation of the field's point nearest the start (``hil_orientation``); ``start`` moves it."""
     from gdmp_jax import quaternion as quat
     from gdmp_jax import robot as robots
     from gdmp_jax.path import evaluate
 
+    from gdmp_jax.robot.panda_torque import PandaTorqueRobot
+
     path = insertion_model.path
     q0, _ = inverse_kinematics(path.start[None])
-    robot = robots.build("panda", path, dt=1e-3, impl="jax", joint_limits=True)
+    robot = robots.build("panda-position", path, dt=1e-3, impl="jax", joint_limits=True)
     assert isinstance(robot, PandaRobot) and robot.joint_limits and robot.impl == "jax" and not robot.differentiable
     np.testing.assert_array_equal(robot.q0, q0[0])
     assert float(robot.model.opt.timestep) == 1e-3
+    torque = robots.build("panda", path, dt=1e-3, impl="jax", joint_limits=True)
+    assert isinstance(torque, PandaTorqueRobot) and torque.joint_limits and not torque.differentiable
+    np.testing.assert_array_equal(torque.q0, q0[0])
+    assert float(torque.model.opt.timestep) == 1e-3 and torque.name == "panda" and robot.name == "panda-position"
 
     positions = evaluate(path, jnp.linspace(0.0, float(path.s_f), 50), order=0)[0]
     turned = quat.to_matrix(quat.multiply(quat.exp(jnp.array([0.0, 0.0, 0.2])), jnp.array([0.0, 1.0, 0.0, 0.0])))
@@ -196,3 +202,133 @@ def test_the_registry_builds_the_panda_as_the_sweep_and_the_experiments_did(inse
     start = path.start + jnp.array([0.0, 0.02, 0.0])
     pos, _ = tcp_pose(robots.build("panda", path, dt=1e-3, start=start).q0)
     np.testing.assert_allclose(pos, start, atol=1e-6)
+
+
+# --- the torque-controlled Panda (registered as "panda"): one arm, one compiled scan for the
+# hold, sine, step and hard-command cases (MJX compiles slowly on the CPU).
+
+TORQUE_STEPS, TORQUE_DT = 600, 1e-3
+TORQUE_Y0 = jnp.array([0.5, 0.0, 0.4])
+SINE_W = (10.0, 40.0)  # rad/s
+SINE_A = 0.005  # m
+
+
+def _torque_arm(**options):
+    """The torque Panda at :data:`TORQUE_Y0` holding the hand down (the 6-D differential IK)."""
+    from gdmp_jax.robot.panda import DOWN
+    from gdmp_jax.robot.panda_torque import PandaTorqueRobot
+
+    q0, _ = inverse_kinematics(TORQUE_Y0[None])
+    return PandaTorqueRobot(TORQUE_DT, q0[0], orientation=(np.asarray(TORQUE_Y0)[None], DOWN[None]), **options)
+
+
+@pytest.fixture(scope="module")
+def torque_arm():
+    return _torque_arm()
+
+
+def _torque_cases():
+    """Commands ``(4, steps, 3)``, their rates and forces: hold (no change), a sine along x at each
+    of :data:`SINE_W`, and a hard case (a 35 cm step and a 60 N push) that saturates the motors."""
+    t = jnp.arange(TORQUE_STEPS) * TORQUE_DT
+    ex = jnp.array([1.0, 0.0, 0.0])
+    hold = jnp.broadcast_to(TORQUE_Y0, (TORQUE_STEPS, 3))
+    sines = [TORQUE_Y0 + SINE_A * jnp.sin(w * t)[:, None] * ex for w in SINE_W]
+    rates = [jnp.zeros_like(hold)] + [SINE_A * w * jnp.cos(w * t)[:, None] * ex for w in SINE_W] + [jnp.zeros_like(hold)]
+    hard = hold + jnp.array([-0.2, 0.2, -0.2])
+    forces = jnp.zeros((4, TORQUE_STEPS, 3)).at[3].set(jnp.array([0.0, 0.0, -60.0]))
+    return jnp.stack([hold, *sines, hard]), jnp.stack(rates), forces
+
+
+def _run(robot, commands, rates, forces):
+    """The hand's position, the motor command and the joints of every step: ``(steps, 3)``,
+    ``(steps, 7)``, ``(steps, 7)``."""
+
+    def step(state, inputs):
+        state = robot.step(state, None, *inputs)
+        return state, (robot.output(state, None)[0], state.ctrl, state.qpos)
+
+    return jax.lax.scan(step, robot.init(TORQUE_Y0, None), (commands, rates, forces))[1]
+
+
+@pytest.fixture(scope="module")
+def torque_runs(torque_arm):
+    return jax.jit(jax.vmap(lambda *a: _run(torque_arm, *a)))(*_torque_cases())
+
+
+def test_the_torque_panda_holds_its_pose_against_gravity(torque_arm, torque_runs):
+    """Gravity on (21 N m on joint 4), zero command change for 0.6 s: with the compensation
+    (qfrc_bias) the hand stays within 20 um of where it started (measured: 12 um without
+    the orientation, the damped least squares' null-space pull toward the home pose; with
+    it, less); the impedance alone would sag by its static deflection J K^-1 g(q0), > 0.2 mm."""
+    positions, ctrl, _ = torque_runs
+    assert float(torque_arm._mj_model.opt.gravity[2]) < -9.8 and float(jnp.max(jnp.abs(ctrl[0]))) > 20.0
+    drift = float(jnp.max(jnp.linalg.norm(positions[0] - TORQUE_Y0, axis=-1)))
+    sag = tcp_jacobian(torque_arm.q0) @ jnp.linalg.solve(torque_arm.stiffness, torque_arm._bias0)
+    assert drift < 2e-5 and float(jnp.linalg.norm(sag)) > 10 * 2e-5, (drift, sag)
+
+
+def test_the_torque_panda_tracks_a_sine_with_a_5_to_15_ms_delay(torque_runs):
+    """The identified tracking at 10 and 40 rad/s (least-squares sine fit after 0.1 s): equivalent
+    delay -phase/w in 5-15 ms, gain within [0.9, 1.05] (fig16_mjx measures 10.1 and 10.0 ms, gains
+    0.997 and 0.961)."""
+    positions, _, _ = torque_runs
+    t = np.arange(TORQUE_STEPS) * TORQUE_DT
+    settled = t >= 0.1
+    for k, w in enumerate(SINE_W, start=1):
+        basis = np.stack([np.sin(w * t), np.cos(w * t), np.ones_like(t)], 1)[settled]
+        (a, b, _), *_ = np.linalg.lstsq(basis, np.asarray(positions[k, :, 0])[settled], rcond=None)
+        delay, gain = -np.arctan2(b, a) / w, np.hypot(a, b) / SINE_A
+        assert 0.005 < delay < 0.015 and 0.9 < gain < 1.05, (w, delay, gain)
+
+
+def test_the_torque_panda_never_commands_beyond_its_torque_limits(torque_runs):
+    """A 35 cm step and a 60 N push: the impedance saturates (some joint at its limit) and every
+    motor command stays within tau_max = [87, 87, 87, 87, 12, 12, 12] N m."""
+    from gdmp_jax.robot.panda_torque import TAU_MAX
+
+    positions, ctrl, _ = torque_runs
+    assert bool(jnp.all(jnp.isfinite(positions)))
+    assert bool(jnp.all(jnp.abs(ctrl) <= TAU_MAX + 1e-12))
+    assert bool(jnp.any(jnp.abs(ctrl[3]) >= TAU_MAX - 1e-9))
+
+
+def test_gradients_flow_through_the_torque_panda_and_its_command_path(torque_arm):
+    """``jax.grad`` through 5 steps behind the delay/low-pass (JAX, no joint limits, float64):
+    finite and equal to central differences (1e-4 relative)."""
+    from types import SimpleNamespace
+
+    from gdmp_jax.robot import CommandPath
+
+    assert torque_arm.differentiable
+    robot = CommandPath(torque_arm, dt=TORQUE_DT)
+    params = SimpleNamespace(robot=SimpleNamespace(t0=jnp.asarray(0.002), tau=jnp.asarray(0.003)))
+
+    def hand(offset):
+        step = lambda _, s: robot.step(s, params, TORQUE_Y0 + offset, jnp.zeros(3), jnp.zeros(3))  # noqa: E731
+        state = jax.lax.fori_loop(0, 5, step, robot.init(TORQUE_Y0, params))
+        return robot.output(state, params)[1] @ jnp.array([1.0, 2.0, 3.0])
+
+    value_and_grad = jax.jit(jax.value_and_grad(hand))  # one compile for the gradient and the differences
+    x, eps = jnp.full(3, 1e-3), 1e-6
+    grad = value_and_grad(x)[1]
+    fd = [(value_and_grad(x.at[i].add(eps))[0] - value_and_grad(x.at[i].add(-eps))[0]) / (2 * eps) for i in range(3)]
+    assert bool(jnp.all(jnp.isfinite(grad))) and float(jnp.linalg.norm(grad)) > 0
+    np.testing.assert_allclose(grad, fd, rtol=1e-4)
+
+
+def test_mujoco_warp_runs_the_torque_panda_like_the_jax_implementation(torque_runs):
+    """The same four cases on MuJoCo Warp (float32) with the joint limits on (the constraint
+    solver) against MJX's JAX implementation (float64, limits off): the hold and the sines, which
+    stay far from the limits, agree to 0.1 mm over 600 steps; in the hard case the Warp arm keeps
+    its joints within their ranges and its torques within tau_max."""
+    pytest.importorskip("warp", reason="impl='warp' needs warp-lang (pip install -e '.[test]' installs it)")
+    from gdmp_jax.robot.panda_torque import TAU_MAX
+
+    arm = _torque_arm(impl="warp", joint_limits=True)
+    cases = jax.tree.map(lambda a: a.astype(jnp.float32), _torque_cases())
+
+    positions, ctrl, q = jax.jit(jax.vmap(lambda *a: _run(arm, *a)))(*cases)
+    np.testing.assert_allclose(positions[:3], torque_runs[0][:3], atol=1e-4)
+    assert bool(jnp.all(jnp.isfinite(positions))) and bool(jnp.all(jnp.abs(ctrl) <= TAU_MAX + 1e-5))
+    assert bool(jnp.all((q[3] >= Q_MIN - 0.01) & (q[3] <= Q_MAX + 0.01)))

@@ -53,7 +53,7 @@ def built(path):
 
 
 def test_the_registry_lists_specs_with_options():
-    assert robots.NAMES == tuple(robots.REGISTRY) and {"ideal", "panda"} <= set(robots.NAMES)
+    assert robots.NAMES == tuple(robots.REGISTRY) and {"ideal", "panda", "panda-position"} <= set(robots.NAMES)
     for name, spec in robots.REGISTRY.items():
         assert isinstance(spec, robots.RobotSpec) and spec.name == name and robots.get(name) is spec
         assert spec.summary and "\n" not in spec.summary
@@ -62,6 +62,7 @@ def test_the_registry_lists_specs_with_options():
     flags = {o.flag: o for o in robots.get("panda").options}
     assert flags["--mjx-impl"].dest == "impl" and flags["--mjx-impl"].choices == ("jax", "warp")
     assert flags["--joint-limits"].dest == "joint_limits" and flags["--joint-limits"].type is None
+    assert robots.get("panda-position").options == robots.get("panda").options  # the same flags on both arms
 
 
 def test_an_unknown_robot_names_the_known_ones():
@@ -87,8 +88,8 @@ def test_every_robot_keeps_the_protocol(built, name):
 def test_every_robot_rests_at_the_start_and_follows_a_constant_command(path, built, name):
     """From rest at the start, zero force, a constant command 17 mm away: at rest the hand is at
     the start (1e-5 m: the IK's tolerance), and after 0.6 s it is within 2 mm of the command and
-    slower than 5 mm/s (the Panda, measured: 0.9 mm and 1.5 mm/s, its position actuators settling;
-    the ideal robot: exact). It reads only its declared ``reads`` of LoopParams."""
+    slower than 5 mm/s (the position Panda, measured: 0.9 mm and 1.5 mm/s, its position actuators
+    settling; the torque Panda, stiffer, settles sooner; the ideal robot: exact). It reads only its declared ``reads`` of LoopParams."""
     robot, params = built[name], _Only(built[name].reads)
     y0, zero = path.start, jnp.zeros(3)
     target = y0 + OFFSET
@@ -122,11 +123,14 @@ def test_the_ideal_robot_is_differentiable_as_it_says(built):
     np.testing.assert_allclose(jax.grad(hand)(jnp.array([0.1, 0.2, 0.3])), np.ones(3))
 
 
+@pytest.mark.parametrize("arm", ["panda", "panda-position"])
 @pytest.mark.parametrize("impl, joint_limits, expected", [("jax", False, True), ("jax", True, False), ("warp", False, False)])
-def test_the_panda_is_differentiable_only_on_jax_in_free_space(impl, joint_limits, expected):
+def test_the_panda_is_differentiable_only_on_jax_in_free_space(arm, impl, joint_limits, expected):
     pytest.importorskip("mujoco")
     if impl == "warp":
         pytest.importorskip("warp", reason="impl='warp' needs warp-lang")
     from gdmp_jax.robot.panda import HOME, PandaRobot
+    from gdmp_jax.robot.panda_torque import PandaTorqueRobot
 
-    assert PandaRobot(DT, HOME, impl=impl, joint_limits=joint_limits).differentiable is expected
+    cls = {"panda": PandaTorqueRobot, "panda-position": PandaRobot}[arm]
+    assert cls(DT, HOME, impl=impl, joint_limits=joint_limits).differentiable is expected

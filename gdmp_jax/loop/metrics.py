@@ -60,7 +60,8 @@ class LoopMetrics(NamedTuple):
 
 class LoopRecord(NamedTuple):
     """One recorded loop, every field ``(n_steps, ...)``: time, phase and its rate, GDMP output
-    ``y``, robot hand ``y_m``, human force, its tangential part ``F_r``, ``P_r = F_r sdot`` and the
+    ``y`` (eq. 28), robot hand ``y_m``, the reference point ``y_ref`` the step tracked (the
+    primitive at its phase), human force, its tangential part ``F_r``, ``P_r = F_r sdot`` and the
     running passivity residual."""
 
     t: jax.Array
@@ -68,6 +69,7 @@ class LoopRecord(NamedTuple):
     sdot: jax.Array
     y: jax.Array
     y_m: jax.Array
+    y_ref: jax.Array
     force: jax.Array
     f_r: jax.Array
     power: jax.Array

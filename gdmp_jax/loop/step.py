@@ -150,6 +150,6 @@ def step(state: LoopState, k, t, parts: StepParts, config: LoopConfig, counts: S
                           energy_in=state.energy_in + dt * (ydot_m @ force), sums=sums)
     record = None
     if config.record:
-        record = LoopRecord(t=t + dt, s=new_x, sdot=new_xdot, y=new_y, y_m=y_m, force=force, f_r=f_r, power=power,
-                            residual=residual)  # residual: at t
+        record = LoopRecord(t=t + dt, s=new_x, sdot=new_xdot, y=new_y, y_m=y_m, y_ref=ref.y, force=force, f_r=f_r,
+                            power=power, residual=residual)  # residual: at t
     return new_state, record

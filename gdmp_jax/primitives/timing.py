@@ -4,7 +4,8 @@
   a minimum-time plan, any user law; negative ``xdot`` plays a reversible primitive backwards).
 - :func:`canonical`: the canonical system ``tau x' = -alpha_x x`` of the classical DMP (eq. 3).
 - :func:`speed_scaled`: SSDMP, ``tau x' = -nu alpha_x x`` with a speed factor ``nu`` that
-  follows a target ``nu*(inputs)`` (the human force, the tracking error, a constant).
+  follows a target ``nu*(inputs)`` (the human force, the tracking error, a constant); its phase
+  is the canonical ``x`` or the played time ``theta = int nu dt``.
 - :func:`temporal_coupling`: TCDMP (Dahlin & Karayiannidis 2021), a time-varying ``tau`` that
   keeps the speed and acceleration norms within limits.
 - :func:`admittance`: eq. (27), ``m s'' + b s' = y_ref'(s)^T F_h`` with inelastic end stops.
@@ -57,27 +58,31 @@ def canonical(tau, alpha_x) -> TimingLaw:
 
 
 class SpeedState(NamedTuple):
-    """SSDMP state: canonical ``x``, speed factor ``nu`` and its last rate ``nu_dot``."""
+    """SSDMP state: the played time ``theta = int nu dt``, speed factor ``nu`` and its last rate ``nu_dot``."""
 
-    x: jax.Array
+    theta: jax.Array
     nu: jax.Array
     nu_dot: jax.Array
 
 
 def speed_scaled(tau, alpha_x, target: Callable[[LawInputs], jax.Array] | float = 1.0, time_constant=0.05,
-                 nu0=1.0, nu_min: float = 0.0) -> TimingLaw:
+                 nu0=1.0, nu_min: float = 0.0, played: bool = False) -> TimingLaw:
     """SSDMP: every right-hand side of the classical DMP multiplied by ``nu`` (facts.md §4).
 
-    That is the classical DMP with ``tau_eff = tau / nu``: ``x' = -nu alpha_x x / tau`` and
-    ``tau_eff' = -tau nu' / nu^2``. The factor follows ``target(inputs)`` through a first-order
-    lag of ``time_constant`` seconds (so ``nu'`` is defined), floored at ``max(nu_min, 1e-6)``;
-    a small ``nu`` all but stops the motion (the phase never runs backwards).
+    ``tau z' = nu (...)``, ``tau y' = nu z``, ``tau x' = -nu alpha_x x`` is the nominal DMP played
+    in ``theta = int nu dt`` (``d theta = nu dt``): ``x = exp(-alpha_x theta / tau)``. The factor
+    follows ``target(inputs)`` through a first-order lag of ``time_constant`` seconds (so ``nu'``
+    is defined), floored at ``max(nu_min, 1e-6)``; ``theta`` steps by the trapezoid of ``nu``, so
+    it never decreases (the phase never runs backwards).
 
     Parameters
     ----------
     tau, alpha_x : the classical DMP's time constant [s] and canonical gain.
     target : a constant or ``LawInputs -> nu*`` (e.g. driven by the human force).
     time_constant : lag of ``nu`` [s], > 0. nu0 : initial ``nu``. nu_min : lower bound (>= 0).
+    played : the phase is ``(theta, nu, nu')`` (for a reference tabulated over ``theta``,
+        :func:`gdmp_jax.primitives.classical.played_reference`) instead of the canonical
+        ``(x, x', x'', tau / nu, tau_eff')`` of the classical form (``tau_eff = tau / nu``).
     """
     tau, alpha_x = jnp.asarray(tau), jnp.asarray(alpha_x)
     goal = target if callable(target) else (lambda inputs: jnp.asarray(target, tau.dtype))
@@ -86,14 +91,16 @@ def speed_scaled(tau, alpha_x, target: Callable[[LawInputs], jax.Array] | float 
     def step(state, inputs, dt):
         gain = -jnp.expm1(-dt / time_constant)
         nu = jnp.maximum(state.nu + gain * (goal(inputs) - state.nu), floor)
-        x = state.x * jnp.exp(-alpha_x * dt * 0.5 * (state.nu + nu) / tau)
-        return SpeedState(x=x, nu=nu, nu_dot=(nu - state.nu) / dt)
+        return SpeedState(theta=state.theta + dt * 0.5 * (state.nu + nu), nu=nu, nu_dot=(nu - state.nu) / dt)
 
     def phase(state):
-        return _canonical_phase(state.x, tau / state.nu, alpha_x, tau_dot=-tau * state.nu_dot / state.nu**2)
+        if played:
+            return phase_state(state.theta, state.nu, state.nu_dot)
+        x = jnp.exp(-alpha_x * state.theta / tau)
+        return _canonical_phase(x, tau / state.nu, alpha_x, tau_dot=-tau * state.nu_dot / state.nu**2)
 
     one = jnp.ones((), tau.dtype)
-    return TimingLaw(init=lambda: SpeedState(x=one, nu=one * nu0, nu_dot=0 * one), step=step, phase=phase)
+    return TimingLaw(init=lambda: SpeedState(theta=0 * one, nu=one * nu0, nu_dot=0 * one), step=step, phase=phase)
 
 
 class CouplingState(NamedTuple):

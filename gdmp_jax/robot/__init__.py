@@ -1,5 +1,6 @@
 """Robots of the co-manipulation loop: the :class:`Robot` protocol, the command path (delay,
-low-pass), the ideal robot, the Panda, and the registry of robots by name.
+low-pass), the ideal robot, the two MJX Pandas (``panda``: torque controlled, as the real arm;
+``panda-position``: position actuators, the low-bandwidth case), and the registry of robots by name.
 
 The registry is the one list of robots: the command line's ``--robot`` choices and the robot's
 own flags (:attr:`RobotSpec.options`), the tuning checks and the experiments read it. A new
@@ -17,7 +18,7 @@ from typing import Callable, NamedTuple
 
 from gdmp_jax._options import Option
 from gdmp_jax.path import GeometricPath
-from gdmp_jax.robot import panda
+from gdmp_jax.robot import panda, panda_torque
 from gdmp_jax.robot._protocol import Robot
 from gdmp_jax.robot.tracking import CommandPath, IdealRobot
 
@@ -51,8 +52,12 @@ def _ideal(path: GeometricPath, *, dt: float) -> IdealRobot:
 #: The robots by name, in the order of the command line's choices.
 REGISTRY = MappingProxyType({spec.name: spec for spec in (
     RobotSpec("ideal", _ideal, "pure-JAX tracking: the hand is the command (behind the delay t0 and low-pass tau)"),
-    RobotSpec("panda", panda.for_path, "the Franka Panda in MuJoCo MJX (differential IK, position actuators)",
-              panda.OPTIONS),
+    RobotSpec("panda", panda_torque.for_path,
+              "the Franka Panda in MuJoCo MJX driven as the real one: differential IK, joint impedance with gravity and "
+              "Coriolis compensation on torque motors (tau_max), ~10 ms equivalent delay", panda.OPTIONS),
+    RobotSpec("panda-position", panda.for_path,
+              "the MJX Panda on position actuators (differential IK; kp 300-1000): the low-bandwidth case, "
+              "26-48 ms equivalent delay at the loops' crossover", panda.OPTIONS),
 )})
 #: The registered names, ``tuple(REGISTRY)``.
 NAMES = tuple(REGISTRY)

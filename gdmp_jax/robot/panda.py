@@ -5,10 +5,13 @@ Kinematics: modified DH (Craig), ``T_i = Dx(a_i) Rx(alpha_i) Dz(d_i) Rz(q_i)``, 
 the parameters of facts.md §3. ``panda.xml`` is written from the same numbers, and the tests
 check these functions against MuJoCo's own kinematics of that file.
 
-:class:`PandaRobot` is the co-manipulation robot (a :class:`~gdmp_jax.robot.Robot`) in MJX: each step a
-damped least-squares differential IK turns the GDMP output ``y`` into joint targets for the
-position actuators (kp, kv of facts.md §3), and the human force is applied at the TCP through
-``xfrc_applied`` (force at the hand body plus the moment of the TCP offset).
+:class:`MJXPanda` holds what both co-manipulation robots (:class:`~gdmp_jax.robot.Robot`) in MJX
+share: each step a damped least-squares differential IK turns the GDMP output ``y`` into joint
+targets, and the human force is applied at the TCP through ``xfrc_applied`` (force at the hand
+body plus the moment of the TCP offset). :class:`PandaRobot` (``"panda-position"``) sends the
+targets to the position actuators (kp, kv of facts.md §3): the low-bandwidth case;
+:class:`gdmp_jax.robot.panda_torque.PandaTorqueRobot` (``"panda"``) tracks them with a joint
+impedance on torque motors, as the real arm.
 """
 
 from __future__ import annotations
@@ -33,6 +36,7 @@ __all__ = [
     "tcp_jacobian",
     "inverse_kinematics",
     "fit_joint_path",
+    "MJXPanda",
     "PandaRobot",
     "OPTIONS",
     "for_path",
@@ -138,12 +142,13 @@ def inverse_kinematics(positions, q_start=HOME, rotation=DOWN, iterations: int =
     return q, residual
 
 
-class PandaRobot:
-    """The Panda in MJX following ``y(t)`` through differential IK and its position actuators.
+class MJXPanda:
+    """What both MJX Pandas share: the model, the state at rest, the hand's output, the
+    differential IK from the command ``y`` to joint targets, and the human force at the TCP.
 
     Parameters
     ----------
-    dt : control step [s]; the MuJoCo model steps once per control step at this timestep.
+    dt : control step [s] (one :meth:`step`).
     q0 : (7,) initial joints whose TCP is the loop's initial ``y`` (see :func:`inverse_kinematics`).
     gain : differential-IK gain per step (1 = move the target fully onto ``y`` each step).
     orientation : optional ``(positions (n, 3), rotations (n, 3, 3))``, an orientation field
@@ -160,12 +165,10 @@ class PandaRobot:
 
     Attributes
     ----------
-    name : ``"panda"``. reads : ``()``: the arm reads no ``LoopParams`` (its delay and low-pass
-        are those of the command path in front). differentiable : ``impl == "jax"`` and not
-        ``joint_limits``.
+    reads : ``()``: the arm reads no ``LoopParams`` (its delay and low-pass are those of the
+        command path in front). differentiable : ``impl == "jax"`` and not ``joint_limits``.
     """
 
-    name = "panda"
     reads: tuple[str, ...] = ()
 
     def __init__(self, dt: float, q0, gain: float = 1.0, orientation=None, orientation_weight: float = 0.3,
@@ -181,8 +184,7 @@ class PandaRobot:
             except ImportError as error:
                 raise ImportError("impl='warp' needs the warp-lang package: pip install warp-lang") from error
         self._mjx = mjx
-        model = mujoco.MjModel.from_xml_path(MODEL_PATH)
-        model.opt.timestep = dt
+        model = self._load_model(dt)
         if not joint_limits:
             model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)  # free space
         self.impl, self.joint_limits = impl, joint_limits
@@ -194,14 +196,31 @@ class PandaRobot:
         self.orientation = None if orientation is None else tuple(jnp.asarray(a) for a in orientation)
         self.orientation_weight = orientation_weight
 
+    def _load_model(self, dt: float):
+        """The ``MjModel`` of :data:`MODEL_PATH` stepping once per control step (timestep ``dt``)."""
+        import mujoco
+
+        model = mujoco.MjModel.from_xml_path(MODEL_PATH)
+        model.opt.timestep = dt
+        return model
+
+    @property
+    def mj_model(self):
+        """The ``mujoco.MjModel`` this arm steps (its actuators, options and timestep)."""
+        return self._mj_model
+
     @property
     def differentiable(self) -> bool:
         return self.impl == "jax" and not self.joint_limits
 
     def init(self, y0, params):
         data = self._mjx.make_data(self._mj_model if self.impl == "warp" else self.model, impl=self.impl)
-        data = data.replace(qpos=self.q0.astype(data.qpos.dtype), ctrl=self.q0.astype(data.ctrl.dtype))
+        data = data.replace(qpos=self.q0.astype(data.qpos.dtype), ctrl=self._rest_ctrl(data))
         return self._mjx.forward(self.model, data)
+
+    def _rest_ctrl(self, data):
+        """The actuators' command at rest in the pose ``q0`` (the position arm's: ``q0``)."""
+        return self.q0.astype(data.ctrl.dtype)
 
     def _tcp(self, data):
         """TCP position and position Jacobian ``(3, 7)`` from the kinematics MJX already computed."""
@@ -225,21 +244,44 @@ class PandaRobot:
         return (jnp.concatenate([y - pos, w * _orientation_error(rotation, wanted)]),
                 jnp.concatenate([jac, w * jacr.T]))
 
-    def step(self, data, params, y, ydot, force):
+    def _joint_target(self, data, y):
+        """The differential-IK joint target ``(7,)`` for the command ``y``: one damped
+        least-squares step from the current joints, plus a null-space pull toward :data:`HOME`."""
         q = data.qpos
         pos, jac = self._tcp(data)
         error, jac = self._task_error(data, y, pos, jac)
         eye = jnp.eye(jac.shape[0], dtype=q.dtype)
         dls = jac.T @ jnp.linalg.solve(jac @ jac.T + 1e-4 * eye, eye)
         null = jnp.eye(7, dtype=q.dtype) - dls @ jac
-        target = q + self.gain * dls @ error + null @ (0.05 * (jnp.asarray(HOME, q.dtype) - q))
+        return q + self.gain * dls @ error + null @ (0.05 * (jnp.asarray(HOME, q.dtype) - q))
+
+    def _actuate(self, data, ctrl, force):
+        """``data`` with the actuators' command ``ctrl`` and the human force at the TCP
+        (``xfrc_applied`` of the hand: the force and the moment of the TCP offset)."""
+        pos = data.site_xpos[0]
         moment = jnp.cross(pos - data.xipos[self.hand], force)
         xfrc = data.xfrc_applied.at[self.hand].set(jnp.concatenate([force, moment]).astype(data.xfrc_applied.dtype))
-        data = data.replace(ctrl=target.astype(data.ctrl.dtype), xfrc_applied=xfrc)
+        return data.replace(ctrl=ctrl.astype(data.ctrl.dtype), xfrc_applied=xfrc)
+
+
+class PandaRobot(MJXPanda):
+    """The Panda in MJX following ``y(t)`` through differential IK and its position actuators:
+    the low-bandwidth arm (registered as ``"panda-position"``).
+
+    The joint targets of the differential IK go to the model's position actuators (kp, kv of
+    facts.md §3); the model steps once per control step at the timestep ``dt``, gravity off (the
+    real arm's controller compensates it). Parameters and attributes as :class:`MJXPanda`;
+    ``name`` is ``"panda-position"``.
+    """
+
+    name = "panda-position"
+
+    def step(self, data, params, y, ydot, force):
+        data = self._actuate(data, self._joint_target(data, y), force)
         return self._mjx.step(self.model, data)
 
 
-#: The command-line options of :func:`for_path` (``gdmp sweep --robot panda``).
+#: The command-line options of :func:`for_path` (``gdmp sweep --robot panda|panda-position``).
 OPTIONS = (
     Option("--mjx-impl", "impl", str, "jax", choices=("jax", "warp"),
            help="the Panda on MJX's JAX implementation or on MuJoCo Warp (needs warp-lang; float32)"),
@@ -248,21 +290,23 @@ OPTIONS = (
 
 
 def for_path(path, *, dt: float, impl: str = "jax", joint_limits: bool = False, start=None,
-             orientation=None) -> PandaRobot:
+             orientation=None, arm: type = PandaRobot) -> MJXPanda:
     """The Panda whose TCP starts at the loop's initial ``y``: joints by IK at ``start``.
 
     Parameters
     ----------
     path : GeometricPath of the task. dt : control step [s].
-    impl, joint_limits : as :class:`PandaRobot` (:data:`OPTIONS`).
+    impl, joint_limits : as :class:`MJXPanda` (:data:`OPTIONS`).
     start : (3,) the scaled task's start (default ``path.start``), the loop's initial ``y``.
     orientation : optional ``(positions (n, 3), rotations (n, 3, 3))`` field of
-        :class:`PandaRobot`; the IK then holds the rotation of the table point nearest
+        :class:`MJXPanda`; the IK then holds the rotation of the table point nearest
         ``start``, else the hand points down (:data:`DOWN`).
+    arm : the class built (an :class:`MJXPanda`: :class:`PandaRobot`, the position arm, or
+        :class:`gdmp_jax.robot.panda_torque.PandaTorqueRobot`).
 
     Returns
     -------
-    PandaRobot; raises ``ValueError`` when ``start`` is out of reach.
+    ``arm``; raises ``ValueError`` when ``start`` is out of reach.
     """
     start = path.start if start is None else jnp.asarray(start)
     rotation = DOWN
@@ -270,7 +314,7 @@ def for_path(path, *, dt: float, impl: str = "jax", joint_limits: bool = False, 
         positions, rotations = (np.asarray(a) for a in orientation)
         rotation = rotations[np.argmin(np.sum((positions - np.asarray(start)) ** 2, axis=-1))]
     q0, _ = inverse_kinematics(jnp.asarray(start)[None], rotation=rotation)
-    return PandaRobot(dt, q0[0], orientation=orientation, impl=impl, joint_limits=joint_limits)
+    return arm(dt, q0[0], orientation=orientation, impl=impl, joint_limits=joint_limits)
 
 
 def fit_joint_path(samples, path, start=None, goal=None, n_basis: int = 22, rotation=DOWN, orientation=None):

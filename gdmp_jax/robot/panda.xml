@@ -2,8 +2,11 @@
      joint limits, link masses, joint damping, armature and position-actuator gains
      (facts.md §3). No meshes: collisions are irrelevant to co-manipulation in free space.
      Body i sits at Dx(a) Rx(alpha) Dz(d) from body i-1; its hinge turns about its own z.
-     Gravity is off: the Panda's controller compensates gravity, so the arm behaves like a
-     gravity-free one. Link centres of mass and inertias are approximations (slender links). -->
+     Gravity is off and the actuators are position servos: the position arm (PandaRobot,
+     "panda-position"), whose controller compensates gravity, behaves like a gravity-free one.
+     The torque arm (panda_torque.PandaTorqueRobot, "panda") loads this same file and turns
+     gravity on and the actuators into motors limited to tau_max (its compensation is its own).
+     Link centres of mass and inertias are approximations (slender links). -->
 <mujoco model="panda">
   <compiler angle="radian" autolimits="true"/>
   <option timestep="0.001" integrator="implicitfast" gravity="0 0 0"/>

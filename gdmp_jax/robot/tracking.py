@@ -8,8 +8,9 @@ The delay ``t0`` and the low-pass ``tau`` of Sect. 7.2 are not part of any robot
 its command path. :class:`CommandPath` composes a delay line (a ring buffer in the scan carry,
 whole steps) followed by a first-order low-pass (exact discretisation) in front of any robot,
 reading ``params.robot``; the closed loop wraps every robot in it. The robots
-behind it are :class:`IdealRobot` (the hand is exactly the command) and the MuJoCo Panda in MJX,
-:class:`gdmp_jax.robot.panda.PandaRobot`.
+behind it are :class:`IdealRobot` (the hand is exactly the command) and the MuJoCo Pandas in MJX,
+:class:`gdmp_jax.robot.panda_torque.PandaTorqueRobot` (torque controlled) and
+:class:`gdmp_jax.robot.panda.PandaRobot` (position actuators).
 """
 
 from __future__ import annotations
