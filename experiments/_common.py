@@ -70,15 +70,17 @@ def write_json(name: str, data: dict) -> str:
     return path
 
 
-def demonstration(filename=None):
-    """``(t, y)`` positions of a demonstration file, or of the embedded insertion demonstration."""
-    from gdmp_jax.demos import make_demo
+def demonstration(source=None, default="insertion", **options):
+    """``(t, y)`` positions of a demonstration: a file, an embedded kind by name
+    (:data:`gdmp_jax.demos.DEMO_KINDS`, where no file of that name exists), or ``default``
+    (``options`` go to :func:`gdmp_jax.demos.make_demo` for a kind)."""
+    from gdmp_jax.demos import DEMO_KINDS, make_demo
     from gdmp_jax.io import load_demo
 
-    if filename:
-        t, y = load_demo(filename)
+    if source and not (source in DEMO_KINDS and not os.path.exists(source)):
+        t, y = load_demo(source)
         return t, y[:, :3]
-    demo = make_demo("insertion")
+    demo = make_demo(source or default, **options)
     return demo.t, demo.y
 
 

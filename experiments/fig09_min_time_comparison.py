@@ -220,7 +220,7 @@ def compare(t, y, delta, v, a, intervals=4000):
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--demo", help="demonstration file (default: the embedded insertion demonstration)")
+    ap.add_argument("--demo", help="demonstration file or embedded kind, e.g. lemniscate (default: the embedded insertion demonstration)")
     ap.add_argument("--delta", type=float, default=0.006, help="spatial period of the GDMP [m]")
     ap.add_argument("--task-vmax", type=float, default=0.3, help="speed limit ||y'|| [m/s] (default 0.3)")
     ap.add_argument("--task-amax", type=float, default=1.0, help="acceleration limit ||y''|| [m/s^2] (default 1.0)")

@@ -22,6 +22,10 @@ Sect. 7.2 models the finite bandwidth of the robot's position control as a pure 
    fraction of grid points classified the same way. The same loops on the ideal robot behind a
    pure delay t_eq (``ideal_robot_at_t_eq``) separate the arm from the model: where eq. (41)
    and the ideal robot already disagree, the delay model is exact and the difference is the loop's.
+   That difference is eq. (28): the human's force also moves the transformation system, which
+   eq. (41) leaves out; the poles of the compliant loop gain at the same t_eq
+   (:func:`gdmp_jax.stability.compliant_rightmost_pole`) are the third classification
+   (``compliant_loop_equivalent_delay``).
 
 Writes ``fig16_mjx.json`` and ``fig16_mjx.png`` (the margin map at t_eq with the MJX
 oscillation boundary drawn over it) to ``--out`` (default ``results/``).
@@ -44,7 +48,7 @@ from gdmp_jax.loop import LoopConfig
 from gdmp_jax.primitives.gdmp import fit_model
 from gdmp_jax.plots import plot_maps
 from gdmp_jax import robot as robots
-from gdmp_jax.stability import margins
+from gdmp_jax.stability import compliant_rightmost_pole, margins
 from gdmp_jax.sweep import margin_map, sweep_loops
 
 K_H, B_H = 1500.0, 10.0
@@ -141,6 +145,7 @@ def main() -> None:
     delay_at_crossover = np.interp(w_c, FREQUENCIES, t_eq)
     pm_delay = np.asarray(margins(mm, bb, delay_at_crossover, args.kh, args.bh).phase_margin)
     pm_lag = lag_phase_margin(mm, bb, t0_fit, tau_fit, args.kh, args.bh)
+    compliant = compliant_rightmost_pole(mm, bb, delay_at_crossover, args.kh, args.bh) > 0
 
     start = time.perf_counter()
     loops = sweep_loops(path, {"m": m, "b": b}, LoopConfig(duration=args.duration, dt=DT),
@@ -176,6 +181,9 @@ def main() -> None:
         "ideal_robot_at_t_eq": {"t0_s": t_ideal, "oscillating_fraction": float(np.mean(ideal_unstable)),
                                 "agreement_with_mjx": float(np.mean(ideal_unstable == unstable)),
                                 "agreement_with_eq41": float(np.mean(ideal_unstable == (pm_delay < 0)))},
+        "compliant_loop_equivalent_delay": {"unstable_fraction": float(np.mean(compliant)),
+                                            "agreement_with_mjx": float(np.mean(compliant == unstable)),
+                                            "agreement_with_ideal_robot": float(np.mean(compliant == ideal_unstable))},
         "lag_model": {"unstable_fraction": float(np.mean(pm_lag < 0)),
                       "agreement_with_mjx": float(np.mean((pm_lag < 0) == unstable))},
         "sweep_wall_s": sweep_s,

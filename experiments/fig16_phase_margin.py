@@ -7,6 +7,10 @@ and one at small (m, b) for t0 = 0.01 s (13 % of the paper's (m, b) box) that gr
 (57 %). With the relaxed 800 N/m, 10 N s/m of earlier versions the t0 = 0.01 s map has none
 (smallest margin +3.6 deg); at 300 N/m none for either delay but a sliver at 0.02 s.
 
+The time-domain loops are also classified by the poles of the compliant loop gain
+(:func:`gdmp_jax.stability.compliant_rightmost_pole`: eq. 41 with the human's force entering
+eq. 28), which eq. (41) leaves out (``agreement_time_domain_vs_compliant_loop``).
+
 Usage: python experiments/fig16_phase_margin.py [--n 200] [--n-time 16]
 """
 
@@ -19,6 +23,7 @@ from gdmp_jax.demos import make_demo
 from gdmp_jax.loop import LoopConfig
 from gdmp_jax.primitives.gdmp import fit_model
 from gdmp_jax.plots import plot_maps
+from gdmp_jax.stability import compliant_rightmost_pole
 from gdmp_jax.sweep import margin_map, sweep_loops
 
 K_H, B_H = 1500.0, 10.0
@@ -45,6 +50,8 @@ def main() -> None:
     )
     unstable = oscillation[..., 0, 0] > 0.01
     pm_c = coarse["phase_margin"][..., 0, 0]
+    mm, bb, tt = np.meshgrid(time_grid["m"], time_grid["b"], DELAYS, indexing="ij")
+    poles = compliant_rightmost_pole(mm, bb, tt, K_H, B_H) > 0
     write_json(
         "fig16_phase_margin.json",
         {
@@ -57,6 +64,8 @@ def main() -> None:
             "settled_with_pm_below_minus_2deg": int(np.sum(~unstable & (pm_c < -2))),
             "agreement_time_domain_vs_pm0": {f"t0={t0:g}": float(np.mean(unstable[:, :, i] == (pm_c[:, :, i] < 0)))
                                              for i, t0 in enumerate(DELAYS)},
+            "agreement_time_domain_vs_compliant_loop": {f"t0={t0:g}": float(np.mean(unstable[:, :, i] == poles[:, :, i]))
+                                                        for i, t0 in enumerate(DELAYS)},
         },
     )
 

@@ -173,7 +173,7 @@ def compare(t, y, delta=0.006, robot="ideal", holes=0.05, speed=0.1, duration=14
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--demo", help="demonstration file (default: the embedded insertion demonstration)")
+    ap.add_argument("--demo", help="demonstration file or embedded kind, e.g. lemniscate (default: the embedded insertion demonstration)")
     ap.add_argument("--delta", type=float, default=0.006)
     ap.add_argument("--out", default=out_path("fig18"))
     ap.add_argument("--robot", default="ideal", choices=robots.NAMES)

@@ -31,10 +31,8 @@ import time
 
 import jax
 import numpy as np
-from _common import fit_for_task, one_task, out_path, write_json
+from _common import demonstration, fit_for_task, one_task, out_path, write_json
 
-from gdmp_jax.demos import make_demo
-from gdmp_jax.io import load_demo
 from gdmp_jax.guides import guide
 from gdmp_jax.loop import LoopConfig, loop_params, simulate
 from gdmp_jax.sampling import spatial_sampling
@@ -99,7 +97,7 @@ def compare(t, y, delta=0.006, speed=0.08, wander=0.01, duration=14.0, t0=0.01, 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--demo", help="demonstration file (default: the embedded welding demonstration, no tremor)")
+    ap.add_argument("--demo", help="demonstration file or embedded kind (default: the embedded welding demonstration, no tremor)")
     ap.add_argument("--delta", type=float, default=0.006, help="spatial period of the GDMP [m]")
     ap.add_argument("--out", default=out_path("fig20"))
     ap.add_argument("--speed", type=float, default=0.08, help="speed of the human's intention [m/s]")
@@ -108,11 +106,7 @@ def main() -> None:
     ap.add_argument("--t0", type=float, default=0.01, help="delay on the robot's command path [s]")
     args = ap.parse_args()
     os.makedirs(args.out, exist_ok=True)
-    if args.demo:
-        t, y = load_demo(args.demo)
-        y = y[:, :3]
-    else:
-        t, y = make_demo("welding", tremor=0.0)
+    t, y = demonstration(args.demo, default="welding", **({} if args.demo else {"tremor": 0.0}))
     result = compare(t, y, args.delta, args.speed, args.wander, args.duration, args.t0)
     write_json(os.path.abspath(os.path.join(args.out, "fig20.json")), result)
 

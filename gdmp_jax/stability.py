@@ -14,6 +14,16 @@ Margins. ``angle L0(jw) = atan2(B_h w, K_h) - 90 deg - atan2(m w, b)`` lies in (
 so without delay the phase margin ``PM0 = 180 + angle L0(w_c)`` is positive for all
 ``m, b > 0`` (Fig. 16a). The delay only lags: ``PM = PM0 - w_c t0`` (in degrees), and the delay
 margin is ``PM0 [rad] / w_c``. All functions broadcast over arrays of parameters.
+
+Eq. (41) takes ``y = y*(s)``. In the loop the human's force also enters the transformation
+system (eq. 28, per unit mass: ``y'' = y*'' + D (y*' - y') + K (y* - y) + F_h``), so along the
+path ``Y = S + F / (s^2 + D s + K)`` and the loop gain has a second, parallel path::
+
+    L_c(s) = (B_h s + K_h) e^{-t0 s} [1 / (s (m s + b)) + 1 / (s^2 + D s + K)]
+
+(:func:`compliant_loop_gain`; :func:`compliant_rightmost_pole` decides its stability from the
+closed loop's poles). It classifies the time-domain loops where eq. (41) does not
+(``docs/experiments.md``, Fig. 16).
 """
 
 from __future__ import annotations
@@ -22,10 +32,12 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from gdmp_jax import _validation
 
-__all__ = ["Margins", "loop_gain", "crossover_frequency", "margins", "nyquist"]
+__all__ = ["Margins", "loop_gain", "crossover_frequency", "margins", "nyquist", "compliant_loop_gain",
+           "compliant_rightmost_pole"]
 
 
 class Margins(NamedTuple):
@@ -102,3 +114,51 @@ def nyquist(m, b, t0, k_h, b_h, omega=None):
     omega = jnp.logspace(-1, 3, 2000) if omega is None else jnp.asarray(omega)
     params = [jnp.asarray(v, dtype=float)[..., None] for v in (m, b, t0, k_h, b_h)]
     return omega, loop_gain(omega, *params)
+
+
+def compliant_loop_gain(omega, m, b, t0, k_h, b_h, stiffness=400.0, damping=40.0):
+    """``L_c(j omega)``: eq. (41) with the human's force entering eq. (28) (module docstring).
+
+    Parameters
+    ----------
+    omega : frequencies [rad/s]. m, b, t0, k_h, b_h : as :func:`margins`.
+    stiffness, damping : K and D of the transformation system (the GDMP's defaults,
+        ``alpha beta = 400`` and ``alpha = 40``). All broadcast together.
+    """
+    _check(m, b, t0, k_h, b_h)
+    s = 1j * jnp.asarray(omega)
+    return (b_h * s + k_h) * jnp.exp(-t0 * s) * (1.0 / (s * (m * s + b)) + 1.0 / (s**2 + damping * s + stiffness))
+
+
+def _pade(t0: float, order: int):
+    """Numerator and denominator of the ``[order/order]`` Pade approximant of ``e^{-t0 s}``
+    (coefficients, highest power first)."""
+    from math import factorial
+
+    n = order
+    c = np.array([factorial(2 * n - k) * factorial(n) / (factorial(2 * n) * factorial(k) * factorial(n - k))
+                  for k in range(n + 1)])
+    k = np.arange(n + 1)
+    return (c * (-t0) ** k)[::-1], (c * t0**k)[::-1]
+
+
+def compliant_rightmost_pole(m, b, t0, k_h, b_h, stiffness=400.0, damping=40.0, order: int = 8) -> np.ndarray:
+    """The real part [1/s] of the rightmost closed-loop pole of :func:`compliant_loop_gain`'s
+    loop; positive means unstable.
+
+    The delay is the ``[order/order]`` Pade approximant (order 8: the phase of ``e^{-j w t0}``
+    within 1e-6 rad for ``w t0 <= 4``, i.e. up to 400 rad/s at 10 ms), and the poles are the
+    roots of ``s (m s + b)(s^2 + D s + K) den + (B_h s + K_h) num [(s^2 + D s + K) + s (m s + b)]``.
+    A host-side analysis (NumPy roots, not traced by ``jit``); broadcast over the parameters.
+    """
+    _validation.loop_parameters(m, b, t0, k_h, b_h)
+    arrays = np.broadcast_arrays(*(np.asarray(v, dtype=float) for v in (m, b, t0, k_h, b_h)))
+    out = np.empty(arrays[0].shape)
+    for index in np.ndindex(out.shape):
+        m_, b_, t0_, kh_, bh_ = (float(a[index]) for a in arrays)
+        num, den = _pade(t0_, order)
+        transformation, admittance = np.array([1.0, damping, stiffness]), np.array([m_, b_, 0.0])
+        open_loop = np.polymul(np.polymul(admittance, transformation), den)
+        feedback = np.polymul(np.polymul([bh_, kh_], num), np.polyadd(transformation, admittance))
+        out[index] = np.roots(np.polyadd(open_loop, feedback)).real.max()
+    return out

@@ -72,10 +72,14 @@ def test_fig16_mjx_identifies_the_panda_and_compares_the_maps(tmp_path):
     run_script("fig16_mjx.py", tmp_path, "--n", "3", "--duration", "4")
     result = json.loads((tmp_path / "fig16_mjx.json").read_text())
     ident = result["identification"]
-    # a lagging position loop: phase falls with frequency, delay of tens of ms at 10-40 rad/s
-    assert all(a > b for a, b in zip(ident["phase_deg"], ident["phase_deg"][1:]))
-    assert 0.005 < ident["equivalent_delay_s"][1] < 0.1 and ident["lag_model"]["tau_s"] > 0
-    for model in ("eq41_equivalent_delay", "lag_model"):
+    # the torque arm (#25 part 3): its phase falls with frequency, an equivalent delay of 5-15 ms
+    # over 5-40 rad/s and no gain peak above 1.1
+    assert ident["robot"] == "panda" and all(a > b for a, b in zip(ident["phase_deg"], ident["phase_deg"][1:]))
+    assert all(0.005 <= d <= 0.015 for w, d in zip(ident["frequencies_rad_s"], ident["equivalent_delay_s"]) if w <= 40)
+    assert max(ident["gain"]) <= 1.1 and ident["lag_model"]["tau_s"] > 0
+    # the position arm, identified alongside, lags tens of ms
+    assert ident["compared"]["panda-position"]["equivalent_delay_s"][1] > 0.02
+    for model in ("eq41_equivalent_delay", "lag_model", "compliant_loop_equivalent_delay"):
         assert 0.0 <= result[model]["agreement_with_mjx"] <= 1.0
     assert result["loops"] == 9 and (tmp_path / "fig16_mjx.png").stat().st_size > 0
 

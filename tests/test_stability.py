@@ -62,3 +62,58 @@ def test_nyquist_shape():
 def test_bad_input(args, match):
     with pytest.raises(ValueError, match=match):
         margins(*args)
+
+
+def test_compliant_loop_reduces_to_eq41_when_the_transformation_system_is_rigid():
+    """With K, D -> infinity the human cannot move y off y*(s): the poles' verdict is eq. (41)'s
+    phase margin sign (closed form) at every grid point away from PM = 0."""
+    from gdmp_jax.stability import compliant_rightmost_pole
+
+    m, b = np.meshgrid(np.linspace(0.2, 4, 7), np.linspace(1.7, 34, 7), indexing="ij")
+    for t0 in (0.0, 0.01, 0.02):
+        pm = np.asarray(margins(m, b, t0, 1500.0, 10.0).phase_margin)
+        pole = compliant_rightmost_pole(m, b, t0, 1500.0, 10.0, stiffness=1e8, damping=2e4)
+        clear = np.abs(pm) > 1.0
+        assert clear.sum() > 40
+        np.testing.assert_array_equal((pole > 0)[clear], (pm < 0)[clear])
+
+
+def test_compliant_poles_solve_the_characteristic_equation_with_the_exact_delay():
+    """The rightmost pole p from the Pade polynomial satisfies 1 + L_c(p) = 0 with the true
+    e^{-t0 p} to 1e-6 (the approximant's error at |p t0| < 4), stable and unstable alike."""
+    from gdmp_jax import stability
+
+    for m, b in ((0.2, 1.7), (0.2, 7.6), (2.0, 17.0)):
+        pole = stability.compliant_rightmost_pole(m, b, 0.01, 1500.0, 10.0)
+        num, den = stability._pade(0.01, 8)
+        char = np.polyadd(np.polymul(np.polymul([m, b, 0.0], [1.0, 40.0, 400.0]), den),
+                          np.polymul(np.polymul([10.0, 1500.0], num), np.polyadd([1.0, 40.0, 400.0], [m, b, 0.0])))
+        p = next(r for r in np.roots(char) if abs(r.real - float(pole)) < 1e-9)
+        residual = 1 + complex(stability.compliant_loop_gain(p / 1j, m, b, 0.01, 1500.0, 10.0))
+        assert abs(p * 0.01) < 4 and abs(residual) < 1e-6, (m, b, p, residual)
+    # no delay: the loop is passive (Sect. 6.1), every pole in the left half plane
+    mm, bb = np.meshgrid(np.linspace(0.2, 4, 5), np.linspace(1.7, 34, 5))
+    assert np.all(stability.compliant_rightmost_pole(mm, bb, 0.0, 1500.0, 10.0) < 0)
+
+
+def test_the_compliant_loop_classifies_the_time_domain_loops_where_eq41_does_not():
+    """The ideal robot behind 10 ms, the human (1500 N/m, 10 N s/m) stopping at a point
+    (fig16_mjx's loops and criterion, tail rms of sdot above 1 % of its peak): the poles of
+    L_c agree with every loop of a 4 x 4 corner of the (m, b) box, eq. (41) with fewer. (Points
+    whose pole lies near 0 decay too slowly for an 8 s loop to tell: none is on this grid.)"""
+    from gdmp_jax.demos import make_demo
+    from gdmp_jax.loop import LoopConfig
+    from gdmp_jax.primitives.gdmp import fit_model
+    from gdmp_jax.stability import compliant_rightmost_pole
+    from gdmp_jax.sweep import sweep_loops
+
+    demo = make_demo("insertion")
+    path = fit_model(demo.t, demo.y, 0.006).path
+    m, b = np.array([0.2, 0.9, 1.6, 3.0]), np.array([1.7, 4.6, 7.6, 13.4])
+    loops = sweep_loops(path, {"m": m, "b": b}, LoopConfig(duration=8.0, dt=1e-3),
+                        fixed=dict(k_h=1500.0, b_h=10.0, speed=0.15, s_stop=0.3, t0=0.01))
+    oscillating = (loops["sdot_tail_rms"] / np.maximum(loops["sdot_peak"], 1e-12) > 0.01) | ~loops["finite"]
+    mm, bb = np.meshgrid(m, b, indexing="ij")
+    assert 0 < oscillating.sum() < oscillating.size
+    np.testing.assert_array_equal(compliant_rightmost_pole(mm, bb, 0.01, 1500.0, 10.0) > 0, oscillating)
+    assert np.mean((np.asarray(margins(mm, bb, 0.01, 1500.0, 10.0).phase_margin) < 0) == oscillating) < 0.9
