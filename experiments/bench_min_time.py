@@ -11,7 +11,9 @@ Problems, on the embedded insertion demonstration with the Panda joint path q*(s
   no jerk limits).
 One at a time: wall time after compilation and T_f of each solver, with TOPP-RA on a 4,000-
 interval grid and IPOPT on 1,000 intervals as the accuracy references; for ``joints`` also the
-exact method (``gdmp_jax.min_time.topp``) and TOPP-RA on the same 2,000 and 8,000 intervals. Batch: ``--batch``
+exact method (the public ``min_time_phase``, checks and sampled output included, and its jitted
+core ``gdmp_jax.min_time.topp`` alone: ``exact_N_public_over_core``) and TOPP-RA on the same
+2,000 and 8,000 intervals. Batch: ``--batch``
 ``joints`` problems with the joint limits scaled by random factors in [0.5, 1.5], solved as one
 vmapped call, against TOPP-RA's sequential throughput (``--sequential`` of the same problems
 solved one after another). The peers run only where the ``compare`` extra is installed; on a
@@ -47,6 +49,18 @@ def peers():
     except ImportError:
         return None
     return module
+
+
+def core_solver(path, lim, joints, n):
+    """The jitted reachability solver alone (``gdmp_jax.min_time.topp.topp`` on prepared inputs,
+    T_f only): what ``min_time_phase(method="exact")`` costs beyond its checks and sampling."""
+    from gdmp_jax.min_time.limits import active_groups, broadcast_problem
+    from gdmp_jax.min_time.topp import topp
+
+    prepared, eta = broadcast_problem(path, lim, None, joints, ())
+    active = active_groups(prepared, True, True)
+    solve = jax.jit(lambda p, l, e, q: topp(p, l, e, q, n, active).T_f)
+    return lambda: solve(path, prepared, eta, joints).block_until_ready()
 
 
 def timed(fn):
@@ -114,6 +128,10 @@ def main() -> None:
                                                n_intervals=n).T_f.block_until_ready()
                 _, first = timed(exact)
                 entry[f"exact_{n}"] = {"T_f": float(exact()), "wall_s": best_time(exact, 5), "first_call_s": first}
+                core = core_solver(path, lim, joints, n)
+                core()
+                entry[f"exact_{n}_core"] = {"wall_s": best_time(core, 5)}
+                entry[f"exact_{n}_public_over_core"] = entry[f"exact_{n}"]["wall_s"] / entry[f"exact_{n}_core"]["wall_s"]
                 if ref is not None:
                     grid = lambda: ref.toppra_min_time(model.path.s_f, lim, joint_path=model.joints, n_grid=n)  # noqa: E731
                     grid()  # warm-up

@@ -1,11 +1,16 @@
 """Shared fixtures. Importing gdmp_jax first sets the XLA flags; the tests compute in float64."""
 
+import os
+
 import gdmp_jax  # noqa: F401  (the XLA flags, before jax)
 import jax
 import numpy as np
 import pytest
 
 jax.config.update("jax_enable_x64", True)
+# The command line's in-process calls (main()) leave the persistent compilation cache off in the
+# test processes; tests/test_cli.py checks the cache in subprocesses of its own.
+os.environ["GDMP_NO_CACHE"] = "1"
 
 
 @pytest.fixture(scope="session")

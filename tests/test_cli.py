@@ -1,4 +1,7 @@
 import json
+import os
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -129,3 +132,24 @@ def test_plan_bad_input(tmp_path, insertion_model, capsys, extra, match):
     assert main(["plan", str(tmp_path / "m.npz"), *extra, "-o", str(tmp_path / "p.csv")]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("gdmp: error:") and match in err and "\n" not in err
+
+
+def test_a_second_call_loads_its_programs_from_the_persistent_cache(tmp_path, insertion_demo):
+    """``GDMP_CACHE_DIR`` receives the compiled programs of a first call, a second call gives the
+    same output from them, and ``--no-cache`` writes none."""
+    demo = tmp_path / "demo.csv"
+    np.savetxt(demo, np.column_stack([insertion_demo.t, insertion_demo.y]), delimiter=",", header="t,x,y,z", comments="")
+    env = {k: v for k, v in os.environ.items() if k != "GDMP_NO_CACHE"}
+
+    def sample(out, cache, *flags):
+        cmd = [sys.executable, "-m", "gdmp_jax.cli", "sample", str(demo), "--delta", "0.006", "-o", str(out), *flags]
+        done = subprocess.run(cmd, env={**env, "GDMP_CACHE_DIR": str(cache)}, capture_output=True, text=True, timeout=600)
+        assert done.returncode == 0, done.stderr[-2000:]
+
+    sample(tmp_path / "a.csv", tmp_path / "cache")
+    entries = set(os.listdir(tmp_path / "cache"))
+    assert len(entries) > 3
+    sample(tmp_path / "b.csv", tmp_path / "cache")
+    assert (tmp_path / "a.csv").read_bytes() == (tmp_path / "b.csv").read_bytes()
+    sample(tmp_path / "c.csv", tmp_path / "none", "--no-cache")
+    assert not (tmp_path / "none").exists() and (tmp_path / "c.csv").read_bytes() == (tmp_path / "a.csv").read_bytes()

@@ -4,7 +4,9 @@ Every bad input ends in one line ``gdmp: error: ...`` on stderr and exit code 2,
 output is touched: output paths are checked first, files are written whole or not at all, and
 a result that is not finite is not written. Warnings are one line ``gdmp: warning: ...``. Each
 subcommand prints a short summary; ``--json`` prints its JSON instead. The command line computes
-in float64 (it turns ``jax_enable_x64`` on; importing the package does not).
+in float64 (it turns ``jax_enable_x64`` on; importing the package does not), and keeps its
+compiled programs in JAX's persistent compilation cache (``$GDMP_CACHE_DIR``, default
+``~/.cache/gdmp_jax/jax``; ``--no-cache`` turns it off), so a second call loads them.
 
 Each subcommand is one module of :data:`COMMANDS` with ``add_parser(subparsers)`` and
 ``run(args) -> dict``; the method, robot and demonstration flags come from the registries.
@@ -20,7 +22,7 @@ import numpy as np
 
 from gdmp_jax._files import json_text
 from gdmp_jax.cli import demo, fit, margin, plan, reproduce, sample, sweep, tune
-from gdmp_jax.cli._common import SUMMARY_LINES, check_paths, summary_lines
+from gdmp_jax.cli._common import SUMMARY_LINES, check_paths, summary_lines, use_compilation_cache
 from gdmp_jax.cli._common import write_csv as _write_csv  # noqa: F401  (its old import path)
 
 __all__ = ["COMMANDS", "main"]
@@ -51,7 +53,8 @@ def _parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     """Entry point of the ``gdmp`` console script; returns the exit code.
 
-    Turns on float64 in JAX (``jax_enable_x64``), as an entry point may.
+    Turns on float64 in JAX (``jax_enable_x64``) and the persistent compilation cache, as an
+    entry point may.
     """
     import jax
 
@@ -60,6 +63,7 @@ def main(argv=None) -> int:
         warnings.showwarning = lambda message, *rest, **kw: print(f"gdmp: warning: {message}", file=sys.stderr)
         try:
             args = _parser().parse_args(argv)
+            use_compilation_cache(not args.no_cache)
             check_paths(args)
             with np.errstate(all="ignore"):  # results are checked to be finite where they are written
                 result = args.run(args)

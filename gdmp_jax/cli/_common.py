@@ -10,15 +10,16 @@ import numpy as np
 
 from gdmp_jax._files import atomic_write, check_output, check_output_folder
 
-__all__ = ["SUMMARY_LINES", "check_paths", "check_stop_at", "format_value", "subcommand", "summary_lines", "task_path",
-           "unlimited", "write_csv"]
+__all__ = ["SUMMARY_LINES", "cache_dir", "check_paths", "check_stop_at", "format_value", "subcommand", "summary_lines",
+           "task_path", "unlimited", "use_compilation_cache", "write_csv"]
 
 #: The most lines of the human summary a command prints.
 SUMMARY_LINES = 40
 
 
 def subcommand(subparsers, name: str, run, help: str, *, inputs=(), outputs=(), folders=()) -> argparse.ArgumentParser:
-    """Add the subcommand ``name`` to ``subparsers``, with the flags every subcommand takes (``--json``).
+    """Add the subcommand ``name`` to ``subparsers``, with the flags every subcommand takes
+    (``--json``, ``--no-cache``).
 
     Parameters
     ----------
@@ -29,9 +30,33 @@ def subcommand(subparsers, name: str, run, help: str, *, inputs=(), outputs=(), 
     """
     common = argparse.ArgumentParser(add_help=False)
     common.add_argument("--json", action="store_true", help="print the result as JSON instead of a summary")
+    common.add_argument("--no-cache", action="store_true",
+                        help="do not use the persistent compilation cache (GDMP_CACHE_DIR, default ~/.cache/gdmp_jax)")
     parser = subparsers.add_parser(name, parents=[common], help=help)
     parser.set_defaults(run=run, inputs=tuple(inputs), outputs=tuple(outputs), folders=tuple(folders))
     return parser
+
+
+def cache_dir() -> str:
+    """The persistent compilation cache's folder: ``$GDMP_CACHE_DIR``, else ``gdmp_jax/jax``
+    under the user's cache folder (``$XDG_CACHE_HOME``, default ``~/.cache``)."""
+    if os.environ.get("GDMP_CACHE_DIR"):
+        return os.path.abspath(os.environ["GDMP_CACHE_DIR"])
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return os.path.join(base, "gdmp_jax", "jax")
+
+
+def use_compilation_cache(enabled: bool) -> None:
+    """Point JAX's persistent compilation cache at :func:`cache_dir` (every program, however
+    quick its compilation), or leave it off (``enabled`` false: ``--no-cache``; or
+    ``$GDMP_NO_CACHE`` set): a second ``gdmp`` call then loads its programs instead of
+    compiling them. An entry point's setting for its process; the library never sets it."""
+    import jax
+
+    if enabled and not os.environ.get("GDMP_NO_CACHE"):
+        jax.config.update("jax_compilation_cache_dir", cache_dir())
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+        jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
 
 
 def check_paths(args: argparse.Namespace) -> None:

@@ -19,7 +19,8 @@ from gdmp_jax.min_time import exact as _exact
 from gdmp_jax.min_time import gradient as _gradient
 from gdmp_jax.min_time.exact import GRID_TURN_MAX
 from gdmp_jax.min_time.gradient import Schedule
-from gdmp_jax.min_time.limits import CONSTRAINTS, Limits, active_groups, check_problem, limits
+from gdmp_jax.min_time.limits import (CONSTRAINTS, Limits, active_groups, broadcast_problem, check_problem, limits,
+                                      shared_inputs)
 from gdmp_jax.min_time.ratios import MinTimePhase, binding, derivative_ratios, phase_ratios
 from gdmp_jax.path import GeometricPath
 
@@ -91,13 +92,14 @@ def min_time_phase(path: GeometricPath, lim: Limits, eta=None, joint_path: Geome
     degree = check_problem(path, lim, joint_path, degree, concrete)
     exact, angular = _choose_method(method, degree, n_intervals, orientation, angular_v, batch_shape)
     schedule = _check_sizes(degree, n_cells, oversample, schedule)
-    lim, eta, shared = _broadcast(path, lim, eta, joint_path, batch_shape)
     active = active_groups(lim, joint_path is not None, concrete)
-    if exact:
+    shared = shared_inputs(path, joint_path)
+    if exact:  # one compiled call from here: the broadcast, the solver, the sampling, the grid check
         x_cap = _exact.angular_cap(orientation, angular_v) if angular else None
-        return _exact.solve(path, eta, joint_path, lim, batch_dims=len(batch_shape), shared=shared, active=active,
+        return _exact.solve(path, eta, joint_path, lim, batch_shape=tuple(batch_shape), shared=shared, active=active,
                             n_intervals=int(n_intervals), n_samples=n_cells * oversample + 1, concrete=concrete,
                             x_cap=x_cap)
+    lim, eta = broadcast_problem(path, lim, eta, joint_path, tuple(batch_shape))
     return _gradient.solve(path, eta, joint_path, lim, tuple(batch_shape), shared, lanes, concrete, active=active,
                            degree=degree, n_cells=n_cells, oversample=oversample, schedule=schedule)
 
@@ -129,20 +131,3 @@ def _check_sizes(degree: int, n_cells: int, oversample: int, schedule: Schedule)
         raise ValueError(f"n_cells * oversample = {n_cells * oversample:,} output samples must lie in "
                          f"[1, {_validation.MAX_STEPS:,}]")
     return _gradient.check_schedule(schedule, n_cells, oversample)
-
-
-def _broadcast(path: GeometricPath, lim: Limits, eta, joint_path, batch_shape: tuple):
-    """``(lim, eta, shared)``: the limits and ``eta`` (default ones) in the path's dtype, broadcast
-    to ``batch_shape``, and which of ``(path, eta, joint_path, lim)`` every lane shares.
-
-    Without a joint path the joint limits become placeholders (ones; no group reads them). A path
-    without batch dimensions is shared by all lanes, not broadcast: one table per batch.
-    """
-    if joint_path is None:
-        lim = lim._replace(joint_v=jnp.ones(1), joint_a=jnp.ones(1))
-    dtype = path.weights.dtype
-    eta = jnp.ones(path.weights.shape[-1], dtype) if eta is None else jnp.asarray(eta, dtype)
-    to_batch = lambda x, core: jnp.broadcast_to(x, batch_shape + jnp.shape(x)[jnp.ndim(x) - core:])  # noqa: E731
-    lim = Limits(*(to_batch(jnp.asarray(x, dtype), core) for x, core in zip(lim, (0,) * 5 + (1, 1))))
-    shared = (path.weights.ndim == 2, False, joint_path is None or joint_path.weights.ndim == 2, False)
-    return lim, to_batch(eta, 1), shared

@@ -12,7 +12,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["CONSTRAINTS", "ORDERS", "Limits", "active_groups", "check_problem", "limits"]
+__all__ = ["CONSTRAINTS", "ORDERS", "Limits", "active_groups", "broadcast_problem", "check_problem", "limits",
+           "shared_inputs"]
 
 CONSTRAINTS = ("sdot", "sddot", "sdddot", "task_v", "task_a", "joint_v", "joint_a")
 
@@ -100,3 +101,23 @@ def active_groups(lim: Limits, has_joint_path: bool, concrete: bool) -> tuple[st
         return groups
     return tuple(name for name in groups if np.any(np.isfinite(np.asarray(getattr(lim, name)))))
 
+
+def shared_inputs(path, joint_path) -> tuple[bool, bool, bool, bool]:
+    """Which of ``(path, eta, joint_path, lim)`` every lane of a batch shares: a path without
+    batch dimensions is shared by all lanes, not broadcast (one table per batch)."""
+    return (path.weights.ndim == 2, False, joint_path is None or joint_path.weights.ndim == 2, False)
+
+
+def broadcast_problem(path, lim: Limits, eta, joint_path, batch_shape: tuple):
+    """``(lim, eta)``: the limits and ``eta`` (default ones) in the path's dtype, broadcast to
+    ``batch_shape``; traceable (the exact method runs it inside its compiled call).
+
+    Without a joint path the joint limits become placeholders (ones; no group reads them).
+    """
+    if joint_path is None:
+        lim = lim._replace(joint_v=jnp.ones(1), joint_a=jnp.ones(1))
+    dtype = path.weights.dtype
+    eta = jnp.ones(path.weights.shape[-1], dtype) if eta is None else jnp.asarray(eta, dtype)
+    to_batch = lambda x, core: jnp.broadcast_to(x, batch_shape + jnp.shape(x)[jnp.ndim(x) - core:])  # noqa: E731
+    lim = Limits(*(to_batch(jnp.asarray(x, dtype), core) for x, core in zip(lim, (0,) * 5 + (1, 1))))
+    return lim, to_batch(eta, 1)
