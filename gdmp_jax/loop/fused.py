@@ -26,7 +26,6 @@ from typing import Callable, NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax.experimental import pallas as pl
 
 from gdmp_jax.hermite import hermite_weights
 from gdmp_jax.loop.human import HumanModel, human_force, tremor_phases, wander_phases
@@ -146,6 +145,8 @@ def _loop_kernel(c_ref, p_ref, tab_ref, out_ref, buf_ref, *, config: LoopConfig,
                  trembling: bool, wandering: bool):
     """One block of ``block`` loops, every step of the horizon (see the module docstring);
     ``trembling``/``wandering``: whether any loop of the batch has tremor/wander."""
+    from jax.experimental import pallas as pl  # here, not at import: Pallas costs 0.6 s to import
+
     counts = step_counts(config)
     capacity = _capacity(config)
     dt, dtype = config.dt, out_ref.dtype
@@ -227,6 +228,8 @@ def _loop_inputs(params: LoopParams, table, s_f, config: LoopConfig):
 @functools.partial(jax.jit, static_argnames=("config", "block", "num_warps", "interpret", "trembling", "wandering"))
 def _run(constants, table, params, *, config: LoopConfig, block: int, num_warps: int, interpret: bool,
          trembling: bool = True, wandering: bool = True):
+    from jax.experimental import pallas as pl
+
     inputs = _loop_inputs(params, table, constants[0], config)
     total = inputs.shape[1]
     padded = -(-total // block) * block
