@@ -1,7 +1,7 @@
 """The derived tables of the comparisons (Fig. 9c, Fig. 19b, Fig. 20) hold beyond the embedded
 demonstrations: on a longer pause, a partial last chord and another shape they come out as on the
-embedded one (``EXPECTED_*``, measured there and checked on it too; ``tests/test_experiments.py``
-runs the scripts end to end).
+embedded one (``EXPECTED_*``, measured there; ``tests/test_experiments.py`` runs the scripts end
+to end on the embedded demonstrations and checks these tables there).
 
 Each case calls the experiment's own ``compare`` in this process (Fig. 18-19 with the figure's
 arms and seeds, Fig. 20 with one arm and two seeds, Fig. 9 with 1,000 min-time intervals).
@@ -70,7 +70,6 @@ def last_chord(t, y, delta):
 
 
 INSERTION_CASES = {
-    "embedded demonstration": (lambda: demo("insertion"), 0.006),
     "longer pause (8 s over the hole)": (lambda: demo("insertion", pause=8.0), 0.006),
     "partial last chord (0.70 Delta)": (lambda: demo("insertion"), PARTIAL["insertion"]),
     "lemniscate with a pause and tremor": (lambda: demo("lemniscate"), 0.006),

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from gdmp_jax.demos import make_demo
+from test_comparisons import EXPECTED_FIG09, EXPECTED_FIG19  # the tables measured on the embedded demonstrations
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -38,11 +39,12 @@ def test_fig09_measures_every_method_and_derives_its_table(tmp_path):
     assert result["methods"]["dmp"]["max_speed_ratio"] > 1.5  # the time-scaled DMP ignores the limits
     for png in ("fig09a_paths.png", "fig09b_z_profiles.png", "fig09c_table.png"):
         assert (tmp_path / png).stat().st_size > 0
+    assert {name: tuple(row.values()) for name, row in result["table"].items()} == EXPECTED_FIG09
 
 
 @pytest.mark.parametrize("robot", ["ideal"])
 def test_fig18_writes_fig19_for_every_method(tmp_path, robot):
-    run_script("fig18_insertion.py", tmp_path, "--robot", robot, "--duration", "8")
+    run_script("fig18_insertion.py", tmp_path, "--robot", robot)
     result = json.loads((tmp_path / "fig19.json").read_text())
     keys = {"completed_fraction", "error_mean_m", "normal_force_mean_N", "completion_time_s", "reversible"}
     assert {"gdmp", "rdmp", "ssdmp", "aldmp"} <= set(result["methods"])
@@ -53,6 +55,7 @@ def test_fig18_writes_fig19_for_every_method(tmp_path, robot):
     for name, row in result["table"].items():  # Fig. 19b, derived from the metrics
         assert row["task completion"] == (result["methods"][name]["completed_fraction"] >= 0.75), name
         assert row["reversibility"] == result["methods"][name]["reversible"], name
+    assert {name: tuple(row.values()) for name, row in result["table"].items()} == EXPECTED_FIG19
 
 
 def test_fig20_welding_guides_the_erring_hand(tmp_path):
