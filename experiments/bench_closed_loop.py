@@ -72,19 +72,13 @@ def loop_rate(path, batch, steps, robot=None, repeat=2, with_results=False):
 
 def mjx_step_rate(batch, steps, robot, repeat=2):
     """The raw ``mjx.step`` rate of ``robot``'s own MuJoCo model (its implementation, options and
-    timestep) from home, batched by ``vmap``: the position arm's servos hold home, the torque
-    arm's motors get zero torque."""
+    timestep) from its state at rest (``robot.init``: the pose ``q0`` and the actuators' rest
+    command, the servos' targets or the motors' gravity torques), batched by ``vmap``."""
     from mujoco import mjx
 
-    from gdmp_jax.robot.panda import HOME
-
-    mx, impl = robot.model, robot.impl
-    hold = jnp.asarray(HOME) if robot.name == "panda-position" else jnp.zeros(len(HOME))
-
     def roll(_):
-        d = mjx.make_data(robot.mj_model if impl == "warp" else mx, impl=impl)
-        d = d.replace(qpos=jnp.asarray(HOME, d.qpos.dtype), ctrl=hold.astype(d.ctrl.dtype))
-        return jax.lax.scan(lambda d_, _: (mjx.step(mx, d_), None), d, None, length=steps)[0].qpos
+        return jax.lax.scan(lambda d_, _: (mjx.step(robot.model, d_), None), robot.init(None, None), None,
+                            length=steps)[0].qpos
 
     rolls = jax.vmap(roll)
     go = lambda: jax.block_until_ready(shard_batch(rolls, jnp.arange(batch)))  # noqa: E731
