@@ -15,7 +15,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from gdmp_jax import quaternion as quat
+from gdmp_jax import programs, quaternion as quat
 
 __all__ = ["POSE_NEWTON_STEPS", "POSITION", "Chord", "angle2", "circle_segment_fraction", "pose_chord", "slerp"]
 
@@ -62,7 +62,7 @@ POSITION = Chord(distance2=lambda x, c: jnp.sum((x - c) ** 2, axis=-1),
                  point=lambda a, b, lam: a + lam * (b - a))
 
 
-@jax.jit
+@programs.jit
 def angle2(q_from, q_to):
     """The squared rotation angle [rad^2] from unit quaternions ``q_from`` to ``q_to`` (..., 4), the
     shorter arc: ``|log(q_from^* q_to)|^2``, exact to round-off near 0 and smooth there (one

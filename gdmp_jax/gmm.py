@@ -33,6 +33,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from gdmp_jax import programs
 from gdmp_jax._batch import over_leading
 from gdmp_jax.basis import RBFBasis
 from gdmp_jax.path import GeometricPath, fit_path
@@ -119,7 +120,7 @@ def _fit_single(x, mask, init: GMM | None, n_components: int, n_iter: int, reg_c
     return gmm
 
 
-@functools.partial(jax.jit, static_argnames=("n_components", "n_iter", "reg_covar"))
+@functools.partial(programs.jit, static_argnames=("n_components", "n_iter", "reg_covar"))
 def _fit_batch(x, mask, init, n_components: int, n_iter: int, reg_covar: float) -> GMM:
     fit = over_leading(lambda x_, m_, i_: _fit_single(x_, m_, i_, n_components, n_iter, reg_covar), mask.ndim - 1)
     return fit(x, mask, init)
@@ -154,7 +155,7 @@ def fit_gmm(x, mask, n_components: int, *, n_iter: int = 100, reg_covar: float =
     return _fit_batch(x, mask, init, int(n_components), int(n_iter), float(reg_covar))
 
 
-@functools.partial(jax.jit, static_argnames="n_in")
+@functools.partial(programs.jit, static_argnames="n_in")
 def gmr(gmm: GMM, x_in, n_in: int = 1) -> tuple[jax.Array, jax.Array]:
     """Gaussian mixture regression: the moment-matched Gaussian of ``x_out`` given ``x_in``.
 
@@ -198,7 +199,7 @@ def fit_skill_gmm(fits: DemoFits, n_components: int, *, n_iter: int = 100, reg_c
                    reg_covar=reg_covar, init=init)
 
 
-@functools.partial(jax.jit, static_argnames="n_points")
+@functools.partial(programs.jit, static_argnames="n_points")
 def gmr_path(gmm: GMM, basis: RBFBasis, n_points: int = 200) -> tuple[GeometricPath, jax.Array]:
     """The GMR mean as an arc-length GeometricPath, and its weights.
 

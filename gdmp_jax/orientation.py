@@ -36,7 +36,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from gdmp_jax import _validation
+from gdmp_jax import _validation, programs
 from gdmp_jax import quaternion as quat
 from gdmp_jax.path import GeometricPath, evaluate, fit_path
 from gdmp_jax.sampling import SpatialSamples
@@ -121,7 +121,7 @@ def evaluate_orientation(op: OrientationPath, s):
     return _evaluate_orientation(op, jnp.asarray(s, op.rotation.weights.dtype))
 
 
-@jax.jit
+@programs.jit
 def _evaluate_orientation(op: OrientationPath, s):
     # One program: called eagerly, the nested jvp under vmap would compile op by op (3x slower).
     def single(si):

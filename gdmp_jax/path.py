@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from gdmp_jax import _validation
+from gdmp_jax import _validation, programs
 from gdmp_jax._batch import over_leading
 from gdmp_jax.basis import RBFBasis, authors_basis, basis_functions, gaussian_derivatives, quotient_derivatives
 from gdmp_jax.sampling import SpatialSamples, valid_mask
@@ -109,14 +109,14 @@ def fit_path(samples: SpatialSamples, n_basis: int = 22, make_basis=authors_basi
     return _fit(samples, int(n_basis), make_basis, jnp.ndim(samples.count))
 
 
-@functools.partial(jax.jit, static_argnames=("n_basis", "make_basis", "n_batch"))
+@functools.partial(programs.jit, static_argnames=("n_basis", "make_basis", "n_batch"))
 def _fit(samples: SpatialSamples, n_basis: int, make_basis, n_batch: int) -> GeometricPath:
     """:func:`fit_path` after its checks, as one compiled program."""
     fit = over_leading(lambda s, y, m, c: _fit_single(s, y, m, c, n_basis, make_basis), n_batch)
     return fit(samples.s, samples.y, valid_mask(samples), samples.count)
 
 
-@functools.partial(jax.jit, static_argnames="order")
+@functools.partial(programs.jit, static_argnames="order")
 def _closed_form(path: GeometricPath, s, order: int):
     """``y* = (psi @ w) / (psi @ 1)`` and its derivatives by the quotient rule on ``d + 1`` sums.
 
@@ -176,7 +176,7 @@ def fit_quality(path: GeometricPath, samples: SpatialSamples) -> FitQuality:
     return _fit_quality(path, samples, jnp.ndim(samples.count))
 
 
-@functools.partial(jax.jit, static_argnames="n_batch")
+@functools.partial(programs.jit, static_argnames="n_batch")
 def _fit_quality(path: GeometricPath, samples: SpatialSamples, n_batch: int) -> FitQuality:
     def single(path_, s, y, mask):
         value, slope = evaluate(path_, s, order=1)

@@ -14,7 +14,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from gdmp_jax import _validation
+from gdmp_jax import _validation, programs
 from gdmp_jax.sampling import SpatialSamples
 
 __all__ = ["SMOOTHING", "Phase", "original_phase", "phase_from_arrays", "clamp_phase"]
@@ -87,7 +87,7 @@ def original_phase(samples: SpatialSamples, dt: float = 1e-3, smoothing: float =
     return _original_phase(samples, dt, smoothing, int(n_steps))
 
 
-@functools.partial(jax.jit, static_argnames=("dt", "smoothing", "n_steps"))
+@functools.partial(programs.jit, static_argnames=("dt", "smoothing", "n_steps"))
 def _original_phase(samples: SpatialSamples, dt: float, smoothing: float, n_steps: int) -> Phase:
     """:func:`original_phase` after its checks, as one compiled program."""
     last = samples.count - 1

@@ -46,7 +46,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from gdmp_jax import _chord, _validation
+from gdmp_jax import _chord, _validation, programs
 from gdmp_jax._batch import over_leading
 
 __all__ = ["SpatialSamples", "spatial_sampling", "default_capacity", "bucket", "valid_mask",
@@ -229,7 +229,7 @@ def _spatial_sampling_single(t, y, delta, capacity, position_columns, quaternion
     return SpatialSamples(s=s, y=out, t=times, count=count, overflow=overflow)
 
 
-@functools.partial(jax.jit, static_argnames=("capacity", "p", "quaternion", "append_last", "n_batch"))
+@functools.partial(programs.jit, static_argnames=("capacity", "p", "quaternion", "append_last", "n_batch"))
 def _sampling(t, y, delta, scale, capacity: int, p: int, quaternion: bool, append_last: bool,
               n_batch: int) -> SpatialSamples:
     """Alg. 1 over ``n_batch`` leading dimensions as one compiled program: with ``scale`` None the

@@ -70,17 +70,18 @@ def spatial_adaptation(
     new_goal = rollout(path, phase, path.start, goal)
     new_start = rollout(path, phase, start, path.goal)
     avoided = rollout(path, phase, obstacles=obstacles)
-    clearance = jnp.linalg.norm(avoided.y - obstacles.centres[0], axis=-1) - obstacles.radii[0]
+    centre, radius = np.asarray(obstacles.centres[0]), float(obstacles.radii[0])  # host-side metrics: NumPy
+    clearance = np.linalg.norm(np.asarray(avoided.y) - centre, axis=-1) - radius
     metrics = {
         "tracking_error_original_m": _deviation(path, phase, original, path.start, path.goal),
         "tracking_error_new_goal_m": _deviation(path, phase, new_goal, path.start, goal),
         "tracking_error_new_start_m": _deviation(path, phase, new_start, start, path.goal),
-        "final_error_new_goal_m": float(jnp.linalg.norm(new_goal.y[-1] - goal)),
-        "final_error_new_start_m": float(jnp.linalg.norm(new_start.y[-1] - path.goal)),
-        "obstacle_min_clearance_m": float(jnp.min(clearance)),
-        "obstacle_final_error_m": float(jnp.linalg.norm(avoided.y[-1] - path.goal)),
+        "final_error_new_goal_m": float(np.linalg.norm(np.asarray(new_goal.y)[-1] - goal)),
+        "final_error_new_start_m": float(np.linalg.norm(np.asarray(new_start.y)[-1] - np.asarray(path.goal))),
+        "obstacle_min_clearance_m": float(np.min(clearance)),
+        "obstacle_final_error_m": float(np.linalg.norm(np.asarray(avoided.y)[-1] - np.asarray(path.goal))),
         "path_min_clearance_m": float(
-            jnp.min(jnp.linalg.norm(original.y - obstacles.centres[0], axis=-1) - obstacles.radii[0])
+            np.min(np.linalg.norm(np.asarray(original.y) - centre, axis=-1) - radius)
         ),
     }
     return Adaptation(phase, original, new_goal, new_start, avoided, obstacles, goal, start, metrics)

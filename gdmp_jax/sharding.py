@@ -28,6 +28,8 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
+from gdmp_jax import programs
+
 __all__ = ["shard_batch", "spread_batch"]
 
 
@@ -64,7 +66,7 @@ def shard_batch(fn: Callable, *args, devices: Sequence[jax.Device] | None = None
     mesh = Mesh(np.array(devices), ("batch",))
     sharding = NamedSharding(mesh, PartitionSpec("batch"))
     placed = jax.tree.map(lambda x: jax.device_put(_pad(jnp.asarray(x), padded_size), sharding), args)
-    out = jax.jit(fn)(*placed)
+    out = (fn if isinstance(fn, programs.jit) else jax.jit(fn))(*placed)  # a stored program as it is
     return jax.tree.map(lambda x: x[:batch], out)
 
 

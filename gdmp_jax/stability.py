@@ -34,7 +34,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from gdmp_jax import _validation
+from gdmp_jax import _validation, programs
 
 __all__ = ["Margins", "loop_gain", "crossover_frequency", "margins", "nyquist", "compliant_loop_gain",
            "compliant_rightmost_pole"]
@@ -88,6 +88,11 @@ def margins(m, b, t0, k_h, b_h) -> Margins:
     All broadcast together.
     """
     _check(m, b, t0, k_h, b_h)
+    return _margins(m, b, t0, k_h, b_h)
+
+
+@programs.jit
+def _margins(m, b, t0, k_h, b_h) -> Margins:
     w = crossover_frequency(m, b, k_h, b_h)
     crossed = jnp.isfinite(w)
     w_safe = jnp.where(crossed, w, 1.0)

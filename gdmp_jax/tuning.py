@@ -26,7 +26,14 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from gdmp_jax.loop.params import Admittance, LoopConfig, LoopParams, loop_params, validate_params
+from gdmp_jax import programs
+from gdmp_jax.loop.params import (
+    Admittance,
+    LoopConfig,
+    LoopParams,
+    loop_params,
+    validate_params,
+)
 from gdmp_jax.loop.scan import run
 from gdmp_jax.path import GeometricPath
 from gdmp_jax.sharding import spread_batch
@@ -116,7 +123,7 @@ def minimise_log(objective: Callable, start, steps: int = 60, learning_rate: flo
     -------
     theta_best : (k,) array; history : (steps + 1, k + 1) rows of (exp(theta), J).
     """
-    value_and_grad = jax.jit(jax.value_and_grad(objective))
+    value_and_grad = programs.jit(jax.value_and_grad(objective))  # stored, where an entry point keeps programs
     theta = jnp.log(jnp.asarray(start, dtype=float))
     low, high = (-jnp.inf, jnp.inf) if bounds is None else jnp.log(jnp.asarray(bounds, dtype=float)).T
     optimiser = optax.adam(optax.cosine_decay_schedule(learning_rate, max(steps, 1), alpha=0.05))

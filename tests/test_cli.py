@@ -148,7 +148,8 @@ def test_a_second_call_loads_its_programs_from_the_persistent_cache(tmp_path, in
 
     sample(tmp_path / "a.csv", tmp_path / "cache")
     entries = set(os.listdir(tmp_path / "cache"))
-    assert any(name.startswith("jit__sampling-") for name in entries), entries  # Alg. 1: one program
+    assert len(entries - {"programs"}) >= 1 and "programs" in entries, entries  # compiled and exported programs
+    assert any(name.endswith(".program") for name in os.listdir(tmp_path / "cache" / "programs"))
     sample(tmp_path / "b.csv", tmp_path / "cache")
     assert (tmp_path / "a.csv").read_bytes() == (tmp_path / "b.csv").read_bytes()
     sample(tmp_path / "c.csv", tmp_path / "none", "--no-cache")

@@ -52,12 +52,16 @@ def cache_dir() -> str:
 
 def use_compilation_cache(enabled: bool) -> None:
     """Point JAX's persistent compilation cache at :func:`cache_dir` (every program, however
-    quick its compilation), or leave it off (``enabled`` false: ``--no-cache``; or
-    ``$GDMP_NO_CACHE`` set): a second ``gdmp`` call then loads its programs instead of
-    compiling them. An entry point's setting for its process; the library never sets it."""
+    quick its compilation) and keep the exported programs of :mod:`gdmp_jax.programs` in its
+    ``programs`` folder, or leave both off (``enabled`` false: ``--no-cache``; or
+    ``$GDMP_NO_CACHE`` set): a second ``gdmp`` call then loads its programs instead of tracing,
+    lowering and compiling them. An entry point's setting for its process; the library never sets it."""
     import jax
 
+    from gdmp_jax import programs
+
     if enabled and not os.environ.get("GDMP_NO_CACHE"):
+        programs.use_directory(os.path.join(cache_dir(), "programs"))
         jax.config.update("jax_compilation_cache_dir", cache_dir())
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
         jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)

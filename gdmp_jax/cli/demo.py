@@ -46,15 +46,14 @@ def _min_time(model, out_dir, figures) -> dict:
 
 def _comanipulation(path, out_dir, figures) -> dict:
     """A stable and an oscillating co-manipulation loop (delay 20 ms) and a margin map."""
-    import jax
-
+    from gdmp_jax import programs
     from gdmp_jax.loop import LoopConfig, loop_params, simulate
     from gdmp_jax.plots import plot_loop_traces, plot_maps
     from gdmp_jax.stability import margins
     from gdmp_jax.sweep import margin_map
 
     config = LoopConfig(duration=6.0, record=True)
-    run = jax.jit(lambda p: simulate(path, p, config))
+    run = programs.jit(lambda p: simulate(path, p, config))
     traces, result = {}, {}
     for label, (m, b) in {"m=2, b=17": (2.0, 17.0), "m=0.2, b=1.7": (0.2, 1.7)}.items():
         out = run(loop_params(path, m=m, b=b, t0=0.02, k_h=500.0, b_h=10.0, speed=0.15, s_stop=0.3))

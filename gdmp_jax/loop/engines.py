@@ -20,6 +20,7 @@ from typing import Callable, NamedTuple
 
 import jax
 
+from gdmp_jax import programs
 from gdmp_jax.loop.fused import fused_available, fused_loops
 from gdmp_jax.loop.params import LoopConfig
 from gdmp_jax.loop.scan import run
@@ -83,7 +84,8 @@ def _scan_loops(path: GeometricPath, config: LoopConfig, robot, guide) -> Callab
     key = (id(path), config, id(robot), id(guide))
     entry = _SCANS.get(key)
     if entry is None or entry[0] is not path or entry[1] is not robot or entry[2] is not guide:
-        loops = jax.vmap(lambda p: run(path, p, config, robot=robot, guide=guide)._replace(trajectory=None))
+        loops = programs.jit(jax.vmap(lambda p: run(path, p, config, robot=robot, guide=guide)._replace(trajectory=None)),
+                             constants=(path, config, robot, guide))
         entry = _SCANS[key] = (path, robot, guide, loops)
         while len(_SCANS) > 16:
             _SCANS.pop(next(iter(_SCANS)))

@@ -15,6 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from gdmp_jax import programs
 from gdmp_jax.min_time.limits import Boundary, Limits, broadcast_problem
 from gdmp_jax.min_time.ratios import MinTimePhase, derivative_ratios
 from gdmp_jax.min_time.topp import sample_uniform, topp
@@ -60,7 +61,7 @@ def angular_cap(orientation, angular_v):
     return cap
 
 
-@functools.partial(jax.jit, static_argnames=("batch_shape", "shared", "active", "n_intervals", "n_samples", "x_cap",
+@functools.partial(programs.jit, static_argnames=("batch_shape", "shared", "active", "n_intervals", "n_samples", "x_cap",
                                              "dynamics"))
 def _solve(path, eta, joint_path, lim, boundary, batch_shape, shared, active, n_intervals, n_samples, x_cap=None,
            dynamics=None):

@@ -47,6 +47,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from gdmp_jax import programs
 from gdmp_jax.hermite import interpolate
 from gdmp_jax.min_time.limits import Limits
 from gdmp_jax.min_time.objective import group_ratios, log_required, path_derivatives, path_table, squared_ratios
@@ -218,7 +219,7 @@ def _warm_theta(path, eta, joint_path, lim, active, degree: int, n_cells: int, n
     return jnp.log(jnp.maximum(v, 1e-6 * jnp.max(v)))
 
 
-@functools.partial(jax.jit, static_argnames=("active", "degree", "n_cells", "oversample", "schedule", "batch_dims",
+@functools.partial(programs.jit, static_argnames=("active", "degree", "n_cells", "oversample", "schedule", "batch_dims",
                                              "shared"))
 def _solve(path, eta, joint_path, lim, active, degree, n_cells, oversample, schedule, batch_dims, shared):
     """``_solve_single`` vmapped over ``batch_dims`` leading dimensions; ``shared[k]`` marks an

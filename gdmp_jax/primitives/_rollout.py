@@ -7,12 +7,21 @@ at the step's start and end.
 
 from __future__ import annotations
 
+import functools
 from typing import Callable
 
 import jax
 import jax.numpy as jnp
 
-from gdmp_jax.primitives._base import LawInputs, Primitive, Task, TimingLaw, Trajectory, acceleration
+from gdmp_jax import programs
+from gdmp_jax.primitives._base import (
+    LawInputs,
+    Primitive,
+    Task,
+    TimingLaw,
+    Trajectory,
+    acceleration,
+)
 from gdmp_jax.primitives._integrators import Integrator, integrator
 
 __all__ = ["rollout"]
@@ -110,6 +119,14 @@ def rollout(primitive: Primitive, params, law: TimingLaw, n_points: int, dt, tas
         raise ValueError(f"n_points must be >= 2, got {n_points}")
     task = primitive.demonstrated(params) if task is None else Task(jnp.asarray(task.start), jnp.asarray(task.goal))
     primitive.check_task(params, task)
+    integrate = programs.jit(functools.partial(_integrate, primitive, law, coupling, method, n_points, final_only, unroll))
+    return integrate(params, task, force, initial, dt)
+
+
+def _integrate(primitive: Primitive, law: TimingLaw, coupling, method: Integrator, n_points: int, final_only: bool,
+               unroll: int, params, task: Task, force, initial, dt) -> Trajectory:
+    """The rollout of :func:`rollout` from checked arguments: one program (stored where an entry
+    point keeps programs, :mod:`gdmp_jax.programs`)."""
     reference = lambda ph: primitive.reference(params, ph, task)  # noqa: E731
     d, dtype = task.start.shape[-1], task.start.dtype
     dt = jnp.asarray(dt, dtype)

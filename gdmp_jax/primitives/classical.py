@@ -31,7 +31,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from gdmp_jax import _validation
+from gdmp_jax import _validation, programs
 from gdmp_jax._options import Option
 from gdmp_jax.primitives._base import PhaseState, Primitive, Reference, Task, phase_state, step_count
 from gdmp_jax.primitives._checks import check_fields, check_n_basis
@@ -147,7 +147,7 @@ def dmp_guide(params: DMPParams, task: Task, settings: GuideSettings):
                               initial=task.start, force_gain=0.0)
 
 
-@functools.partial(jax.jit, static_argnames="n_knots")
+@functools.partial(programs.jit, static_argnames="n_knots")
 def played_table(params: DMPParams, span, n_knots: int = 2048) -> HermiteTable:
     """Eq. (1)-(2) integrated along their own independent variable ``theta`` (time for SSDMP,
     the arc length for ALDMP), by RK4 on ``n_knots`` steps of ``[0, span]``, as two unit responses.

@@ -24,7 +24,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from gdmp_jax import _validation
+from gdmp_jax import _validation, programs
 from gdmp_jax._options import Option
 from gdmp_jax.basis import basis_functions, uniform_basis
 from gdmp_jax.path import GeometricPath
@@ -88,7 +88,7 @@ class QPSolution(NamedTuple):
     converged: jax.Array
 
 
-@functools.partial(jax.jit, static_argnames=("tol", "max_iter"))
+@functools.partial(programs.jit, static_argnames=("tol", "max_iter"))
 def solve_qp(problem: QPProblem, tol: float = 1e-9, max_iter: int = 150) -> QPSolution:
     """Solve the per-axis QPs with ``qpax`` (vmapped over axes).
 

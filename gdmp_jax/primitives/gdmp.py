@@ -29,7 +29,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from gdmp_jax import _validation
+from gdmp_jax import _validation, programs
 from gdmp_jax._options import Option
 from gdmp_jax.path import GeometricPath, evaluate
 from gdmp_jax.phase import SMOOTHING, Phase, original_phase
@@ -81,7 +81,7 @@ def path_reference(path: GeometricPath, phase: PhaseState, task: Task, stiffness
     return _path_reference(path, phase, task, stiffness, damping)
 
 
-@jax.jit
+@programs.jit
 def _path_reference(path: GeometricPath, phase: PhaseState, task: Task, stiffness, damping) -> Reference:
     eta = scaling(path, task.start, task.goal)
     y, dy, ddy = evaluate(path, phase.x, order=2)

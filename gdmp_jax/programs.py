@@ -1,0 +1,275 @@
+"""Compiled programs kept across processes: ``jax.jit`` whose traced and lowered program a new
+process loads from disk (``jax.export``) instead of tracing and lowering the function again.
+
+JAX's persistent compilation cache saves a program's XLA compilation, not its tracing and
+lowering, which every new process repeats for every jitted function: 0.2-1 s for the closed
+loop's gradient or the jerk-limited solver, most of a second ``gdmp`` call. :func:`jit` is
+``jax.jit`` that, while :func:`use_directory` names a folder, exports each program on its first
+call, stores it there (``jax.export``'s serialisation) and, in a later process, deserialises it
+(about a millisecond) and calls it; its XLA compilation then comes from the persistent cache.
+Off by default: the library writes nothing until an entry point names a folder (the ``gdmp``
+command line does, beside its compilation cache; ``--no-cache`` keeps both off).
+
+A stored program is found by a SHA-256 key of everything its trace depends on: the function's
+module and name; the bytes of every file of this package; the versions of jax, jaxlib, numpy and
+mujoco; ``jax_enable_x64`` and the default matmul precision; the backend and its device kind;
+the static arguments' values; the array arguments' tree structure, shapes, dtypes and weak
+types; and, for a closure, the values it closes over (:func:`describe`: arrays by their bytes,
+functions by their module, name and closure). A value that cannot be described so (an object
+known only by its address) takes the plain ``jax.jit`` for that call, as do calls under a trace
+(inside another ``jit``, ``vmap`` or ``grad``), runs over several devices or processes, and
+programs that cannot be exported (host callbacks). A file that does not load is exported again.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import functools
+import hashlib
+import importlib.metadata
+import inspect
+import os
+import pickle
+import re
+import tempfile
+from collections.abc import Callable, Mapping
+
+import jax
+import numpy as np
+
+__all__ = ["jit", "use_directory", "directory", "describe"]
+
+_DIRECTORY: list = [None]  # the folder of :func:`use_directory` (a list: no ``global`` statement)
+_ADDRESS = re.compile(r" at 0x[0-9a-fA-F]+")
+_DEPTH = 12  # how deep :func:`describe` follows closures and attributes
+_PACKAGE = os.path.dirname(os.path.abspath(__file__))
+_PROGRAMS: dict = {}  # key -> (Exported, output tree) loaded or exported in this process
+
+
+class Uncacheable(Exception):
+    """A value :func:`describe` cannot render deterministically."""
+
+
+def use_directory(folder: str | None) -> None:
+    """Store and load exported programs in ``folder`` (made when first written); ``None``: off.
+
+    A setting of the process for entry points (the ``gdmp`` command line); the library never
+    calls it."""
+    _DIRECTORY[0] = None if folder is None else os.path.abspath(folder)
+
+
+def directory() -> str | None:
+    """The folder of :func:`use_directory`, or None (off, the default)."""
+    return _DIRECTORY[0]
+
+
+def describe(value, depth: int = _DEPTH) -> str:
+    """A deterministic text of ``value`` for a program's key; :class:`Uncacheable` if none.
+
+    Scalars and strings by ``repr``; NumPy and concrete JAX arrays by dtype, shape and the
+    SHA-256 of their bytes; tuples, lists, dicts, NamedTuples and dataclasses by their items;
+    functions and classes by module and qualified name (functions with their defaults and
+    closure cells); ``functools.partial`` by its parts; other pytrees by structure and leaves;
+    other objects by their type and attributes (``vars``)."""
+    if depth < 0:
+        raise Uncacheable("nested too deeply")
+    inner = functools.partial(describe, depth=depth - 1)
+    if value is None or isinstance(value, (bool, int, float, complex, str, bytes, np.dtype, np.generic)):
+        return f"{type(value).__name__}:{value!r}"
+    if isinstance(value, jax.core.Tracer):
+        raise Uncacheable("a traced value")
+    if isinstance(value, (np.ndarray, jax.Array)):
+        array = np.ascontiguousarray(value)
+        return f"array({array.dtype},{array.shape},{hashlib.sha256(array.tobytes()).hexdigest()})"
+    if isinstance(value, tuple) and hasattr(value, "_fields"):
+        return f"{_name(type(value))}({','.join(f'{k}={inner(getattr(value, k))}' for k in value._fields)})"
+    if isinstance(value, (tuple, list)):
+        return f"{type(value).__name__}[{','.join(map(inner, value))}]"
+    if isinstance(value, Mapping):
+        return "{" + ",".join(f"{inner(k)}:{inner(v)}" for k, v in sorted(value.items(), key=lambda kv: repr(kv[0]))) + "}"
+    if isinstance(value, functools.partial):
+        return f"partial({inner(value.func)},{inner(value.args)},{inner(value.keywords)})"
+    if inspect.isfunction(value):
+        cells = [cell.cell_contents for cell in value.__closure__ or ()]
+        return (f"function:{_name(value)}:{_source(value.__code__.co_filename)}({inner(value.__defaults__)},"
+                f"{inner(value.__kwdefaults__)},{inner(cells)})")
+    if inspect.ismodule(value):
+        return f"module:{value.__name__}:{_source(getattr(value, '__file__', None) or '')}"
+    if type(value).__module__ == "typing":  # an annotation, e.g. Union[...]
+        return f"typing:{value!r}"
+    if isinstance(value, np.ufunc):
+        return f"ufunc:{value.__name__}"
+    if inspect.isclass(value) or inspect.isbuiltin(value) or inspect.ismethoddescriptor(value):
+        return f"{type(value).__name__}:{_name(value)}"
+    if inspect.ismethod(value):
+        return f"method:{_name(value.__func__)}({inner(value.__self__)})"
+    if dataclasses.is_dataclass(value):
+        return f"{_name(type(value))}({','.join(f'{f.name}={inner(getattr(value, f.name))}' for f in dataclasses.fields(value))})"
+    if isinstance(value, jit):
+        return f"program:{inner(value._fun)}:{inner(value._static)}:{inner(value._constants)}"
+    leaves, tree = jax.tree_util.tree_flatten(value)
+    if tree.num_nodes > 1:
+        return f"tree:{_checked(str(tree))}[{','.join(map(inner, leaves))}]"
+    if hasattr(value, "__dict__") and not callable(value):  # a callable object's state may lie elsewhere
+        return f"{_name(type(value))}{inner(vars(value))}"
+    raise Uncacheable(f"a {type(value).__name__}")
+
+
+@functools.cache
+def _source(filename: str) -> str:
+    """The SHA-256 of a function's source file outside this package (whose files the key
+    holds already), so that editing the module of a function given to a program changes its key."""
+    if os.path.abspath(filename).startswith(_PACKAGE + os.sep) or not os.path.isfile(filename):
+        return ""
+    with open(filename, "rb") as fh:
+        return hashlib.sha256(fh.read()).hexdigest()
+
+
+def _name(obj) -> str:
+    return f"{getattr(obj, '__module__', '?')}.{getattr(obj, '__qualname__', getattr(obj, '__name__', '?'))}"
+
+
+def _checked(text: str) -> str:
+    if _ADDRESS.search(text):
+        raise Uncacheable("a value known by its address")
+    return text
+
+
+@functools.cache
+def _versions(package_root: str) -> str:
+    """The bytes of this package's files and the versions of what traces into its programs."""
+    digest = hashlib.sha256()
+    for folder, subfolders, files in sorted(os.walk(package_root)):
+        subfolders[:] = sorted(d for d in subfolders if d != "__pycache__")
+        for file in sorted(files):
+            if not file.endswith((".pyc", ".pyo")):
+                with open(os.path.join(folder, file), "rb") as fh:
+                    digest.update(file.encode() + b"\0" + fh.read())
+    versions = []
+    for package in ("jax", "jaxlib", "numpy", "mujoco", "mujoco-mjx"):
+        try:
+            versions.append(f"{package}={importlib.metadata.version(package)}")
+        except importlib.metadata.PackageNotFoundError:
+            versions.append(f"{package}=none")
+    return digest.hexdigest() + ";" + ";".join(versions)
+
+
+def _environment() -> str:
+    device = jax.local_devices()[0]
+    return (f"{_versions(_PACKAGE)};x64={jax.config.jax_enable_x64};"
+            f"precision={jax.config.jax_default_matmul_precision};{device.platform};{device.device_kind}")
+
+
+class jit:  # noqa: N801  (named as the function it stands in for)
+    """``jax.jit(fun, static_argnames=...)`` whose programs are stored while :func:`use_directory`
+    names a folder (see the module's text); use it as ``jax.jit``, also as a decorator.
+
+    Parameters
+    ----------
+    fun : the function, of pytrees of arrays and of the static arguments.
+    static_argnames : names of its static (hashable) arguments.
+    constants : what else ``fun`` depends on, part of the key (its closure cells, defaults and
+        ``functools.partial`` arguments are already, by :func:`describe`).
+    """
+
+    def __init__(self, fun: Callable | None = None, *, static_argnames=(), constants=None):
+        self._static = (static_argnames,) if isinstance(static_argnames, str) else tuple(static_argnames)
+        self._constants = constants
+        if fun is not None:
+            self._wrap(fun)
+
+    def _wrap(self, fun):
+        self._fun = fun
+        self._jitted = jax.jit(fun, static_argnames=self._static)
+        self._signature = inspect.signature(fun)
+        functools.update_wrapper(self, fun)
+        return self
+
+    def __call__(self, *args, **kwargs):
+        if not hasattr(self, "_fun"):  # ``@jit(static_argnames=...)``: the decorator's call
+            return self._wrap(*args)
+        folder = directory()
+        if folder is None or jax.device_count() > 1 or jax.process_count() > 1:
+            return self._jitted(*args, **kwargs)
+        bound = self._signature.bind(*args, **kwargs)
+        static = {k: v for k, v in bound.arguments.items() if k in self._static}
+        dynamic = {k: v for k, v in bound.arguments.items() if k not in self._static}
+        leaves, tree = jax.tree_util.tree_flatten(dynamic)
+        if any(isinstance(x, jax.core.Tracer) for x in leaves):
+            return self._jitted(*args, **kwargs)
+        try:
+            key = self._key(static, leaves, tree)
+        except Uncacheable:
+            return self._jitted(*args, **kwargs)
+        program = _PROGRAMS.get(key) or self._load(folder, key)
+        if program is None:
+            program = self._export(folder, key, static, leaves, tree)
+            if program is None:
+                return self._jitted(*args, **kwargs)
+        exported, out_tree = program
+        return jax.tree_util.tree_unflatten(out_tree, exported.call(*leaves))
+
+    def __getattr__(self, name):  # ``lower``, ``trace``, ``eval_shape``, ... of the plain jit
+        if name.startswith("__") or "_jitted" not in self.__dict__:
+            raise AttributeError(name)
+        return getattr(self._jitted, name)
+
+    def _key(self, static: dict, leaves: list, tree) -> str:
+        avals = ",".join(str(jax.typeof(x)) for x in leaves)
+        text = "\n".join([_environment(), describe(self._fun), describe(static), describe(self._constants),
+                          _checked(str(tree)), avals])
+        return hashlib.sha256(text.encode()).hexdigest()
+
+    def _load(self, folder: str, key: str):
+        path = os.path.join(folder, key + ".program")
+        if not os.path.exists(path):
+            return None
+        try:
+            with open(path, "rb") as fh:
+                stored = pickle.load(fh)
+            program = (jax.export.deserialize(bytearray(stored["exported"])), stored["out_tree"])
+        except Exception:  # written by another version, or cut short: export it again
+            return None
+        _PROGRAMS[key] = program
+        return program
+
+    def _export(self, folder: str, key: str, static: dict, leaves: list, tree):
+        out_trees = []
+
+        def flat(*values):
+            arguments = {**jax.tree_util.tree_unflatten(tree, values), **static}
+            ordered = {k: arguments[k] for k in self._signature.parameters if k in arguments}
+            bound = inspect.BoundArguments(self._signature, ordered)  # positional ones passed by position
+            out = self._fun(*bound.args, **bound.kwargs)
+            out_leaves, out_tree = jax.tree_util.tree_flatten(out)
+            out_trees.append(out_tree)
+            return out_leaves
+
+        specs = [jax.ShapeDtypeStruct(np.shape(x), jax.typeof(x).dtype, weak_type=jax.typeof(x).weak_type) for x in leaves]
+        try:
+            exported = jax.export.export(jax.jit(flat))(*specs)
+            blob = pickle.dumps({"exported": bytes(exported.serialize()), "out_tree": out_trees[-1]})
+        except Exception:  # e.g. a host callback, which no serialised program holds
+            return None
+        _PROGRAMS[key] = (exported, out_trees[-1])
+        _store(os.path.join(folder, key + ".program"), blob)
+        return _PROGRAMS[key]
+
+
+def _store(path: str, blob: bytes) -> None:
+    """Write ``blob`` to ``path`` whole or not at all; a read-only or full disk costs the stored
+    program, not the call."""
+    temporary = None
+    try:
+        os.makedirs(os.path.dirname(path), exist_ok=True)
+        handle, temporary = tempfile.mkstemp(dir=os.path.dirname(path), prefix="." + os.path.basename(path), suffix=".tmp")
+        with os.fdopen(handle, "wb") as fh:
+            fh.write(blob)
+        os.replace(temporary, path)
+    except OSError:
+        pass
+    finally:  # no fragment, also after Ctrl-C
+        if temporary is not None:
+            with contextlib.suppress(OSError):
+                os.remove(temporary)

@@ -1,0 +1,121 @@
+"""Stored programs (``gdmp_jax.programs``): a program exported in one process is loaded in the
+next without tracing, gives the same values bit for bit, and is found only by everything its
+trace depends on; anything that cannot be keyed takes the plain ``jax.jit``."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import textwrap
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from gdmp_jax import programs
+
+
+@pytest.fixture
+def folder(tmp_path):
+    programs.use_directory(str(tmp_path / "programs"))
+    programs._PROGRAMS.clear()
+    yield tmp_path / "programs"
+    programs.use_directory(None)
+    programs._PROGRAMS.clear()
+
+
+def _counted(scale: float = 2.0):
+    """A jitted function that counts its traces, and the count."""
+    traces = []
+
+    def f(x, y, n: int = 3):
+        traces.append(1)
+        return {"sum": jnp.sum(x * scale) + y, "power": x**n}
+
+    return programs.jit(f, static_argnames="n"), traces
+
+
+def test_a_new_process_loads_the_stored_program_without_tracing(folder):
+    x, y = np.linspace(0.0, 1.0, 5), np.float64(0.5)
+    first, traces = _counted()
+    expected = first(x, y, n=2)
+    assert len(traces) == 1 and len(list(folder.glob("*.program"))) == 1
+    programs._PROGRAMS.clear()  # what a new process starts with
+    again, traces_again = _counted()
+    out = again(x, y, n=2)
+    assert traces_again == []  # loaded, not traced
+    for k in expected:
+        np.testing.assert_array_equal(np.asarray(out[k]), np.asarray(expected[k]))
+    plain = jax.jit(_counted()[0]._fun, static_argnames="n")(x, y, n=2)
+    np.testing.assert_array_equal(np.asarray(out["power"]), np.asarray(plain["power"]))
+
+
+@pytest.mark.parametrize("change", ["static", "shape", "dtype", "constant"])
+def test_whatever_changes_the_trace_changes_the_key(folder, change):
+    x, y = np.linspace(0.0, 1.0, 5), np.float64(0.5)
+    f, _ = _counted()
+    f(x, y)
+    programs._PROGRAMS.clear()
+    args = {"static": ((x, y), {"n": 4}), "shape": ((np.ones(6), y), {}), "dtype": ((x.astype(np.float32), y), {}),
+            "constant": ((x, y), {})}[change]
+    g, traces = _counted(scale=3.0 if change == "constant" else 2.0)
+    out = g(*args[0], **args[1])
+    assert traces == [1] and len(list(folder.glob("*.program"))) == 2  # a second program, traced anew
+    expected = jax.jit(g._fun, static_argnames="n")(*args[0], **args[1])
+    np.testing.assert_allclose(np.asarray(out["sum"]), np.asarray(expected["sum"]), rtol=0, atol=0)
+
+
+def test_calls_under_a_trace_and_unkeyable_values_take_the_plain_jit(folder):
+    f, traces = _counted()
+    x = jnp.linspace(0.0, 1.0, 4)
+    batched = jax.vmap(lambda v: f(v, 1.0)["sum"])(jnp.stack([x, 2 * x]))
+    np.testing.assert_allclose(np.asarray(batched), [2 * 2.0 + 1.0, 2 * 4.0 + 1.0])
+    assert not folder.exists()  # a tracer is no key
+
+    class Opaque:  # known by its address only
+        __slots__ = ()
+
+    handle = Opaque()
+    g = programs.jit(lambda v: v + 1.0, constants=handle)
+    np.testing.assert_array_equal(np.asarray(g(x)), np.asarray(x) + 1.0)
+    assert not folder.exists()
+    with pytest.raises(programs.Uncacheable):
+        programs.describe(handle)
+
+
+def test_a_damaged_file_is_exported_again(folder):
+    f, _ = _counted()
+    x = np.arange(3.0)
+    expected = np.asarray(f(x, 1.0)["power"])
+    (stored,) = folder.glob("*.program")
+    stored.write_bytes(b"not a program")
+    programs._PROGRAMS.clear()
+    g, traces = _counted()
+    np.testing.assert_array_equal(np.asarray(g(x, 1.0)["power"]), expected)
+    assert traces == [1] and stored.read_bytes() != b"not a program"
+
+
+def test_describe_renders_values_not_identities():
+    a, b = np.arange(4.0), np.arange(4.0)
+    assert programs.describe({"x": a, "f": np.sin}) == programs.describe({"x": b, "f": np.sin})
+    assert programs.describe(a) != programs.describe(a + 1e-12)
+    make = lambda k: (lambda v: v * k)  # noqa: E731
+    assert programs.describe(make(2.0)) == programs.describe(make(2.0)) != programs.describe(make(3.0))
+
+
+def test_the_library_stores_nothing_until_an_entry_point_names_a_folder(tmp_path):
+    """Off by default: a library call writes no program, in a fresh interpreter."""
+    script = textwrap.dedent(f"""
+        import os, numpy as np
+        os.chdir({str(tmp_path)!r})
+        from gdmp_jax import programs
+        from gdmp_jax.sampling import spatial_sampling
+        t = np.linspace(0, 1, 200); y = np.stack([t, t**2, 0 * t], axis=1)
+        spatial_sampling(t, y, 0.05)
+        assert programs.directory() is None
+    """)
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert not any(name.endswith(".program") for _, _, files in os.walk(tmp_path) for name in files)
