@@ -46,7 +46,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from gdmp_jax import _validation
+from gdmp_jax import _validation, programs
 from gdmp_jax._batch import over_leading
 from gdmp_jax.basis import RBFBasis, basis_functions
 from gdmp_jax.path import GeometricPath, fit_path
@@ -160,7 +160,7 @@ def _fit_aligned(samples: SpatialSamples, n_basis: int):
     return sigma, paths.weights, basis, lengths
 
 
-@functools.partial(jax.jit, static_argnames=("n_basis", "capacity", "append_last"))
+@functools.partial(programs.jit, static_argnames=("n_basis", "capacity", "append_last"))
 def _fit_batch(t, y, delta, n_basis: int, capacity: int, append_last: bool) -> DemoFits:
     samples = spatial_sampling(t, y, delta, capacity=capacity, append_last=append_last)
     fit = over_leading(lambda s: _fit_aligned(s, n_basis), jnp.ndim(samples.count) - 1)
@@ -176,11 +176,14 @@ def _check_inputs(t, y, delta, names) -> None:
     _validation.positive("delta", delta)
     p = min(y.shape[-1], 3)
     flat_t, flat_y = t.reshape(-1, t.shape[-1]), y.reshape(-1, *y.shape[-2:])
-    for name, t_i, y_i in zip(_names(names, flat_t.shape[0]), flat_t, flat_y):
-        if np.any(np.diff(t_i) <= 0):
-            raise ValueError(f"{name}: t must be strictly increasing")
-        if not np.any(np.diff(y_i[:, :p], axis=0) != 0):
-            raise ValueError(f"{name} has no motion: every position sample is identical")
+    decreasing = np.any(np.diff(flat_t, axis=-1) <= 0, axis=-1)  # every demonstration at once
+    still = ~np.any(np.diff(flat_y[..., :p], axis=-2) != 0, axis=(-2, -1))
+    bad = np.flatnonzero(decreasing | still)
+    if bad.size:
+        k = bad[0]
+        name = _names(names, flat_t.shape[0])[k]
+        raise ValueError(f"{name}: t must be strictly increasing" if decreasing[k] else
+                         f"{name} has no motion: every position sample is identical")
 
 
 def _check_fits(fits: DemoFits, n_basis: int, names) -> None:
@@ -230,7 +233,7 @@ def fit_demonstrations(t, y, delta, *, n_basis: int = 22, capacity: int | None =
     return fits
 
 
-@jax.jit
+@programs.jit
 def aligned_mean(fits: DemoFits, sigma) -> tuple[jax.Array, jax.Array]:
     """The demonstrations' mean time and position at ``sigma``, each linear between samples.
 
@@ -255,7 +258,7 @@ def weight_gaussian(weights, basis: RBFBasis, regularisation: float = REGULARISA
     return _gaussian(jnp.asarray(weights), basis, regularisation)
 
 
-@jax.jit
+@programs.jit
 def _gaussian(weights, basis: RBFBasis, regularisation) -> WeightGaussian:
     n = weights.shape[-3]
     flat = weights.reshape(*weights.shape[:-2], -1)
@@ -275,7 +278,7 @@ def _observation(basis: RBFBasis, sigma, d: int):
     return jnp.einsum("mn,ij->minj", phi, eye).reshape(phi.shape[0] * d, phi.shape[1] * d)
 
 
-@jax.jit
+@programs.jit
 def path_moments(dist: WeightGaussian, sigma) -> tuple[jax.Array, jax.Array]:
     """Mean ``(M, d)`` and covariance ``(M, d, d)`` of ``y(sigma)`` for ``sigma (M,)``."""
     (phi,) = basis_functions(dist.basis, jnp.atleast_1d(sigma))
@@ -350,7 +353,7 @@ def condition(dist: WeightGaussian, sigma, x) -> WeightGaussian:
     return out
 
 
-@jax.jit
+@programs.jit
 def _condition(dist: WeightGaussian, sigma, x) -> WeightGaussian:
     n, d = dist.mean.shape
     h = _observation(dist.basis, sigma, d)
@@ -372,7 +375,7 @@ def sample_weights(dist: WeightGaussian, key, n: int) -> jax.Array:
     return _sample(dist, key, int(n))
 
 
-@functools.partial(jax.jit, static_argnames="n")
+@functools.partial(programs.jit, static_argnames="n")
 def _sample(dist: WeightGaussian, key, n: int) -> jax.Array:
     eig, vec = jnp.linalg.eigh(dist.covariance)
     root = vec * jnp.sqrt(jnp.maximum(eig, 0.0))
@@ -388,7 +391,7 @@ def _gauss_legendre(n: int = 256) -> tuple[np.ndarray, np.ndarray]:
     return 0.5 * (nodes + 1.0), 0.5 * weights
 
 
-@jax.jit
+@programs.jit
 def arc_length(weights, basis: RBFBasis) -> jax.Array:
     """``l = int_0^1 ||Phi'(sigma) W|| dsigma`` of weights ``(..., n_basis, d)`` (256-point Gauss-Legendre)."""
     nodes, quad = _gauss_legendre()
@@ -397,7 +400,7 @@ def arc_length(weights, basis: RBFBasis) -> jax.Array:
     return speed @ jnp.asarray(quad, speed.dtype)
 
 
-@jax.jit
+@programs.jit
 def path_from_weights(weights, basis: RBFBasis) -> GeometricPath:
     """The arc-length GeometricPath ``y*(s) = Phi(s / l) W`` on ``[0, l]`` of weights ``(n_basis, d)``."""
     weights = jnp.asarray(weights)
