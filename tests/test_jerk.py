@@ -257,3 +257,21 @@ def test_infeasible_moving_ends(lines):
         jerk(path, lim, boundary=Boundary(1.5, 0.0))
     with pytest.raises(ValueError, match="boundary sdot_end=1.2 is infeasible.*largest feasible sdot_end is 1"):
         jerk(path, lim, boundary=Boundary(0.0, 1.2))
+
+
+def test_moving_ends_converge_on_fine_grids(insertion_model, ipopt):
+    # docs/min-time.md's former limitation: the start broke the rows next to a moving end (its end
+    # control points followed h, the shape next to them did not), and the jerk rows' weighted
+    # third differences rounded at ~1e-8; at N = 1,024 the method stopped at its iteration limit
+    # (the RuntimeWarning, an error here) with T_f = 1.6999 s, 3.3 % above IPOPT's 1.6450028 s
+    path, lim, n = insertion_model.path, limits(sdot=0.5, sddot=2.0, sdddot=10.0), 1024
+    out = jerk(path, lim, n, boundary=Boundary(0.0, 0.1))
+    reference = ipopt(path, lim, n_grid=n, sdot_start=0.0, sdot_end=0.1)  # ~2 s
+    assert abs(float(out.T_f) / reference - 1) < 1e-6, (float(out.T_f), reference)  # measured 1.2e-8
+    np.testing.assert_allclose(np.asarray(out.sdot)[[0, -1]], [0.0, 0.1], rtol=1e-8, atol=1e-12)  # measured 2e-9
+    np.testing.assert_allclose(np.asarray(out.sddot)[[0, -1]], 0.0, atol=1e-9 * 2.0)
+    assert float(out.max_ratio) <= FEASIBLE
+    # a batch of a rest and a moving end (one graph for both) equals the single calls
+    batch = jerk(path, lim, n, boundary=Boundary(0.0, np.array([0.0, 0.1])))
+    rest = jerk(path, lim, n)
+    np.testing.assert_allclose(np.asarray(batch.T_f), [float(rest.T_f), float(out.T_f)], rtol=1e-9)

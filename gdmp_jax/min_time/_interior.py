@@ -15,8 +15,13 @@ The objective is ``h / h_ref``, so the total complementarity ``s^T lambda`` boun
 error of ``h``. The centring target has a floor (``MU_FLOOR``), and the method stops, without a
 further step, where the complementarity is below ``tol``, every row's residual below ``1e3 tol``
 (``1e2 tol`` with moving ends: the finish's relative change of ``h``, and so of the end speeds,
-is about that residual; at N = 1024 the residual stalls at ~2e-9, so ``tol`` is out of reach)
-and the relative dual residual below ``DUAL_TOL``.
+is about that residual; at N = 1024 the residual stalls at ~7e-9, so ``tol`` is out of reach;
+on grids where the jerk rows resolve less, the bound follows them: ``RESOLUTION``) and the
+relative dual residual below ``DUAL_TOL``. With ``refine`` (moving ends) each Newton solve takes
+one step of iterative refinement, ``dz += M^-1 (r - M dz)`` with ``M dz`` from the rows' products
+(:func:`~gdmp_jax.min_time._jerk_rows.normal_times`): the factor of ``J^T (lambda / s) J`` loses
+digits as ``lambda / s`` spreads; without it the insertion demonstration's moving end at N =
+1,024 stops at the iteration limit (measured, with the same start; 18 iterations with it).
 """
 
 from __future__ import annotations
@@ -38,6 +43,12 @@ _tm = jax.tree_util.tree_map
 #: complementarity settles at a tenth of ``tol`` instead of falling to ~1e-27, where the normal
 #: equations (``lambda / s`` up to ~1e25) lose the multipliers and the iterates drift.
 MU_FLOOR = 0.1
+#: With moving ends the rows' residual stops at ``RESOLUTION eps s_f / (sdddot_max h^3)`` where
+#: that is above ``1e2 tol``: a control point is known to half an ulp of ``s_f``, so the jerk rows
+#: (third differences over ``sdddot_max h^3``) to ``~2 eps s_f / (sdddot_max h^3)`` (measured
+#: 6.9e-9 at N = 1,024 on the insertion demonstration with ``|sdddot| <= 10``: the rows' residual
+#: settles there, above ``1e2 tol``); four times that.
+RESOLUTION = 8.0
 #: The bound on the relative dual residual: the normal equations' rounding holds it at 1e-5 to
 #: 2e-5 near the optimum (measured on the S-curve and the Panda joint problem).
 DUAL_TOL = 1e-4
@@ -72,10 +83,11 @@ def _to_boundary(x, dx, fraction):
     return functools.reduce(jnp.minimum, steps)
 
 
-def _iterate(state: State, problem, active, h_ref, tol: float, regularise: float) -> State:
-    """The measures at ``state`` and, unless it has converged, one predictor-corrector step."""
+def _iterate(state: State, problem, active, h_ref, tol: float, regularise: float, refine: bool = False) -> State:
+    """The measures at ``state`` and, unless it has converged, one predictor-corrector step (with
+    ``refine``, static, the Newton steps of the problems with a moving end are refined once)."""
     c = rows_.control_points(state.c, problem.path.s_f, state.h, problem.ends)
-    g, J = rows_.rows(c, state.h, problem, active)
+    g, J = rows_.rows(c, state.h, problem, active, refine)
     s, lam = state.slack, state.lam
     m = sum(x.size for x in jax.tree_util.tree_leaves(s))
     r_p = _tm(jnp.add, g, s)
@@ -86,13 +98,25 @@ def _iterate(state: State, problem, active, h_ref, tol: float, regularise: float
                        jnp.abs(v_h + 1.0 / h_ref) / (scale_h + 1.0 / h_ref))
     residual = _largest(r_p)
     moving = (problem.ends[0] != 0) | (problem.ends[1] != 0)  # the finish then moves the end speeds
-    done = (mu * m <= tol) & (residual <= jnp.where(moving, 1e2, 1e3) * tol) & (dual <= DUAL_TOL)
+    if refine:  # and with moving ends no closer than the jerk rows resolve (RESOLUTION)
+        jerk = problem.lim.sdddot if "sdddot" in active else jnp.inf
+        floor = RESOLUTION * jnp.finfo(c.dtype).eps * problem.path.s_f / (jerk * state.h**3)
+        limit = jnp.where(moving, jnp.maximum(1e2 * tol, floor), 1e3 * tol)
+    else:
+        limit = jnp.where(moving, 1e2, 1e3) * tol
+    done = (mu * m <= tol) & (residual <= limit) & (dual <= DUAL_TOL)
     curvature = rows_.curvature(c, state.h, lam[0], problem, active)
-    factor = rows_.normal_factor(J, _tm(jnp.divide, lam, s), regularise, curvature)
+    weight = _tm(jnp.divide, lam, s)
+    factor = rows_.normal_factor(J, weight, regularise, curvature)
 
     def direction(omega):
         u, u_h = rows_.transpose_times(J, omega)
-        dc, dh = _banded.solve(factor, -u, -(1.0 / h_ref + u_h))
+        rhs = (-u, -(1.0 / h_ref + u_h))
+        dc, dh = _banded.solve(factor, *rhs)
+        if refine:  # one step of iterative refinement on the normal equations, for moving ends
+            Mc, Mh = rows_.normal_times(J, weight, dc, dh, curvature)
+            ec, eh = _banded.solve(factor, rhs[0] - Mc, rhs[1] - Mh)
+            dc, dh = jnp.where(moving, dc + ec, dc), jnp.where(moving, dh + eh, dh)
         return dc, dh, _tm(lambda r, jd: -r - jd, r_p, rows_.times(J, dc, dh))
 
     _, _, ds_a = direction(_tm(lambda l_, r, s_: l_ * r / s_, lam, r_p, s))
@@ -111,17 +135,20 @@ def _iterate(state: State, problem, active, h_ref, tol: float, regularise: float
                  gap=mu * m, residual=residual)
 
 
-def interior_point(problem, active, c0, h0, iterations: int, tol: float, regularise: float = 1e-12) -> State:
+def interior_point(problem, active, c0, h0, iterations: int, tol: float, regularise: float = 1e-12,
+                   refine: bool = False) -> State:
     """The method from ``(c0 (N - 3,), h0)``, which should meet every row: the last :class:`State`.
+    With ``refine`` (static) the Newton steps of a problem with a moving end take one step of
+    iterative refinement (module docstring); those at rest are unchanged.
 
     The slacks start at the rows' margins (at least 1e-8) and the multipliers at
     ``1 / (m s)``, ``m`` the number of rows (about the multipliers of the objective ``h / h0``).
     """
-    g, _ = rows_.rows(rows_.control_points(c0, problem.path.s_f, h0, problem.ends), h0, problem, active)
+    g, _ = rows_.rows(rows_.control_points(c0, problem.path.s_f, h0, problem.ends), h0, problem, active, refine)
     slack = _tm(lambda x: jnp.maximum(-x, 1e-8), g)
     m = sum(x.size for x in jax.tree_util.tree_leaves(slack))
     one = jnp.ones((), c0.dtype)
     state = State(c=c0, h=h0, slack=slack, lam=_tm(lambda x: 1.0 / (m * x), slack), it=jnp.zeros((), jnp.int32),
                   done=jnp.zeros((), bool), gap=one, residual=one)
     return jax.lax.while_loop(lambda st: (st.it < iterations) & ~st.done,
-                              lambda st: _iterate(st, problem, active, h0, tol, regularise), state)
+                              lambda st: _iterate(st, problem, active, h0, tol, regularise, refine), state)

@@ -29,8 +29,10 @@ import numpy as np
 from gdmp_jax.min_time import _banded
 from gdmp_jax.path import evaluate
 
-__all__ = ["Problem", "control_points", "curvature", "end_speeds", "knot_values", "normal_factor", "required_h",
-           "rows", "times", "transpose_times"]
+__all__ = ["Problem", "control_points", "curvature", "end_speeds", "knot_values", "normal_factor", "normal_times",
+           "required_h", "rows", "times", "transpose_times"]
+
+_tree_map = jax.tree_util.tree_map
 
 #: (s, h sdot, h^2 sddot) at knot k from the control points (c_k-1, c_k, c_k+1)
 KNOT = np.array([[1 / 6, 4 / 6, 1 / 6], [-0.5, 0.0, 0.5], [1.0, -2.0, 1.0]])
@@ -128,16 +130,29 @@ def _end_slopes(N: int, ends, dtype):
     return knot_values(control_points(jnp.zeros(N - 3, dtype), 0.0, 1.0, ends))
 
 
-def knot_values(c):
-    """``(s, h sdot, h^2 sddot)`` at the N + 1 knots (N + 1, 3) and ``h^3 sdddot`` on the N intervals."""
+def knot_values(c, nested=False):
+    """``(s, h sdot, h^2 sddot)`` at the N + 1 knots (N + 1, 3) and ``h^3 sdddot`` on the N intervals.
+
+    ``nested`` (a bool, or a traced one): the jerk as the third of nested differences, each of
+    close numbers and so exact (Sterbenz), where the weighted sum ``c_k+2 - 3 c_k+1 + 3 c_k - c_k-1``
+    rounds at ``~eps |c|``: a relative error ``~eps s_f / (sdddot_max h^3)`` of the jerk rows,
+    1e-8 at N = 1,024 on the insertion demonstration with ``|sdddot| <= 10`` (the rows' floor)."""
     N = c.shape[0] - 3
     windows = jnp.stack([c[:-2], c[1:-1], c[2:]], -1)
     jerk = sum(w * c[a: a + N] for a, w in enumerate(JERK))
+    if nested is not False:
+        jerk = jnp.where(nested, jnp.diff(c, 3), jerk)
     return windows @ jnp.asarray(KNOT.T, c.dtype), jerk
 
 
-def rows(c, h, problem: Problem, active):
-    """Every row's value and its gradient in the local variables at ``(c (N + 3,), h)``.
+def _moving(problem: Problem, nested: bool):
+    """``nested`` (static) for :func:`knot_values`: whether an end of ``problem`` moves (traced), or False."""
+    return ((problem.ends[0] != 0) | (problem.ends[1] != 0)) if nested else False
+
+
+def rows(c, h, problem: Problem, active, nested: bool = False):
+    """Every row's value and its gradient in the local variables at ``(c (N + 3,), h)``; with
+    ``nested`` (static) a problem with a moving end takes the nested jerk of :func:`knot_values`.
 
     Returns
     -------
@@ -145,7 +160,7 @@ def rows(c, h, problem: Problem, active):
     with a jerk limit, else 0). J : ((N - 1, m, 4), (N, k, 2)) their gradients in
     ``(s, h sdot, h^2 sddot, h)`` and ``(h^3 sdddot, h)``.
     """
-    local, iota = knot_values(c)
+    local, iota = knot_values(c, _moving(problem, nested))  # moving ends: the jerk rows without a rounding floor
 
     def values(x):
         R, p, b = _point_rows(x, problem, active)
@@ -166,10 +181,10 @@ def rows(c, h, problem: Problem, active):
     return (g_knot, R_int / h**3 - 1.0), (J_knot, J_int)
 
 
-def required_h(c, problem: Problem, active):
+def required_h(c, problem: Problem, active, nested: bool = False):
     """The smallest ``h`` at which the shape ``c`` (N + 3,), its end control points included, meets
-    every limit at every knot and interval."""
-    local, iota = knot_values(c)
+    every limit at every knot and interval (``nested``: as in :func:`rows`)."""
+    local, iota = knot_values(c, _moving(problem, nested))
     R, p, b = jax.vmap(lambda x: _point_rows(x, problem, active))(local[1:-1])
     need = jnp.max(jnp.where(b > 0, jnp.maximum(R, 0.0) ** (1.0 / p), 0.0))
     if "sdddot" in active:
@@ -214,6 +229,22 @@ def times(J, dc, dh):
     local, iota = knot_values(control_points(dc, 0.0))
     return (jnp.einsum("kri,ki->kr", J_knot[..., :3], local[1:-1]) + J_knot[..., 3] * dh,
             J_int[..., 0] * iota[:, None] + J_int[..., 1] * dh)
+
+
+def normal_times(J, d, dc, dh, curvature=None):
+    """``(J^T diag(d) J + curvature) dz`` for ``dz = (dc (N - 3,), dh)``, the matrix of
+    :func:`normal_factor` (without its regularisation) times a step, from the rows' products (for
+    iterative refinement): ``(v (N - 3,), v_h)``."""
+    v, v_h = transpose_times(J, _tree_map(jnp.multiply, d, times(J, dc, dh)))
+    if curvature is None:
+        return v, v_h
+    N = J[1].shape[0]
+    local, _ = knot_values(control_points(dc, 0.0))
+    z = jnp.concatenate([local[1:-1], jnp.broadcast_to(dh, (N - 1, 1))], -1)
+    y = jnp.einsum("kij,kj->ki", curvature, z)  # on (s, h sdot, h^2 sddot, h) at the interior knots
+    on_c = y[:, :3] @ jnp.asarray(KNOT, y.dtype)
+    full = sum(_place(on_c[:, a], 1 + a, N) for a in range(3))
+    return v + full[3:N], v_h + jnp.sum(y[:, 3])
 
 
 def normal_factor(J, d, regularise: float, curvature=None) -> _banded.ArrowFactor:
