@@ -123,7 +123,8 @@ def default_capacity(y, delta, position_columns: int | None = None, append_last:
     if rotation_scale > 0:
         length = np.sum(np.sqrt(_pose_steps2(y, p, rotation_scale)), axis=-1)
     else:
-        length = np.sum(np.linalg.norm(np.diff(y[..., :p], axis=-2), axis=-1), axis=-1)
+        steps = np.diff(y[..., :p], axis=-2)
+        length = np.sum(np.sqrt(np.einsum("...i,...i->...", steps, steps)), axis=-1)  # 2x np.linalg.norm's speed
     return bucket(int(np.max(np.floor(length / np.asarray(delta, dtype=float)))) + 2 + int(append_last))
 
 
@@ -135,6 +136,16 @@ def _pose_steps2(y, p: int, rotation_scale: float) -> np.ndarray:
     """The squared pose-space lengths ``||Delta p||^2 + (l theta)^2`` (..., N - 1) of the raw segments."""
     turn = np.asarray(_chord.angle2(y[..., :-1, p : p + 4], y[..., 1:, p : p + 4]))
     return np.sum(np.diff(y[..., :p], axis=-2) ** 2, axis=-1) + rotation_scale**2 * turn
+
+
+def window_size(n_raw: int, capacity: int) -> int:
+    """The raw points one step of Alg. 1 tests at once (:func:`_sample_indices`): the power of two
+    nearest ``3 N / capacity``, in [8, 256]. A step costs more the wider it looks, and a pause
+    costs ``pause / window`` steps: wide for long recordings of few samples (1 kHz with pauses:
+    256 for the 13,001-point insertion at capacity 128, 0.20 ms against 0.25 ms at 64), narrow
+    where most raw points become samples (the LASA shapes, 1,000 points at capacity 384: 8, 3.4 ms
+    against 12.6 ms at 64 for all 210 demonstrations). Speed only: every window gives the same samples."""
+    return int(2 ** np.clip(np.round(np.log2(max(3.0 * n_raw / capacity, 1.0))), 3, 8))
 
 
 def _sample_indices(positions, delta, capacity: int, window: int = 64, chord: _chord.Chord = _chord.POSITION):
@@ -197,7 +208,8 @@ def _spatial_sampling_single(t, y, delta, capacity, position_columns, quaternion
     pose = rotation_scale is not None
     chord = _chord.pose_chord(p, rotation_scale) if pose else _chord.POSITION
     positions = y[:, : p + 4] if pose else y[:, :p]
-    segment, fraction, count, overflow = _sample_indices(positions, delta, capacity, chord=chord)
+    segment, fraction, count, overflow = _sample_indices(positions, delta, capacity, window_size(y.shape[0], capacity),
+                                                         chord=chord)
     s = jnp.arange(capacity, dtype=y.dtype) * delta
 
     if append_last:

@@ -76,6 +76,24 @@ def test_agrees_with_numpy_reference(seed, delta):
     np.testing.assert_allclose(s, s_ref, rtol=0, atol=1e-12)
 
 
+@settings(max_examples=15, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), pause=st.integers(0, 400))
+def test_every_window_gives_the_same_samples(seed, pause):
+    """The window of Alg. 1's steps (``window_size``: 8 to 256) is speed only: with pauses longer
+    than any window and walks whose points nearly all become samples, every window gives the
+    samples of every other, bit for bit."""
+    from gdmp_jax.sampling import _sample_indices, window_size
+
+    t, y = random_walk(np.random.default_rng(seed), 300, step=3e-3)
+    y = np.concatenate([y[:150], np.repeat(y[150:151], pause, axis=0), y[150:]])
+    positions, capacity = jnp.asarray(y), 400
+    runs = [jax.jit(_sample_indices, static_argnums=(2, 3))(positions, 0.004, capacity, w) for w in (1, 8, 64, 256)]
+    for run in runs[1:]:
+        for a, b in zip(runs[0], run):
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert window_size(13_001, 128) == 256 and window_size(1_000, 384) == 8 and window_size(10, 1000) == 8
+
+
 def test_append_last_matches_reference():
     t, y = random_walk(np.random.default_rng(1), 300, step=3e-3)
     s_ref, y_ref, t_ref = spatial_sampling_numpy(t, y, DELTA, append_last=True)
