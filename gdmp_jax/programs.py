@@ -92,8 +92,8 @@ def describe(value, depth: int = _DEPTH) -> str:
         return f"partial({inner(value.func)},{inner(value.args)},{inner(value.keywords)})"
     if inspect.isfunction(value):
         cells = [cell.cell_contents for cell in value.__closure__ or ()]
-        return (f"function:{_name(value)}:{_source(value.__code__.co_filename)}({inner(value.__defaults__)},"
-                f"{inner(value.__kwdefaults__)},{inner(cells)})")
+        return (f"function:{_name(value)}:{_code(value.__code__)}:{_source(value.__code__.co_filename)}("
+                f"{inner(value.__defaults__)},{inner(value.__kwdefaults__)},{inner(cells)})")
     if inspect.ismodule(value):
         return f"module:{value.__name__}:{_source(getattr(value, '__file__', None) or '')}"
     if type(value).__module__ == "typing":  # an annotation, e.g. Union[...]
@@ -114,6 +114,14 @@ def describe(value, depth: int = _DEPTH) -> str:
     if hasattr(value, "__dict__") and not callable(value):  # a callable object's state may lie elsewhere
         return f"{_name(type(value))}{inner(vars(value))}"
     raise Uncacheable(f"a {type(value).__name__}")
+
+
+def _code(code) -> str:
+    """The SHA-256 of a code object's bytecode, line, names and constants (nested code objects
+    alike): two lambdas of one function share a qualified name, not a body."""
+    consts = [_code(c) if inspect.iscode(c) else f"{type(c).__name__}:{c!r}" for c in code.co_consts]
+    text = f"{code.co_code.hex()}|{code.co_firstlineno}|{code.co_names}|{_checked(repr(consts))}"
+    return hashlib.sha256(text.encode()).hexdigest()
 
 
 @functools.cache

@@ -103,6 +103,9 @@ def test_describe_renders_values_not_identities():
     assert programs.describe(a) != programs.describe(a + 1e-12)
     make = lambda k: (lambda v: v * k)  # noqa: E731
     assert programs.describe(make(2.0)) == programs.describe(make(2.0)) != programs.describe(make(3.0))
+    plus, times = (lambda v: v + 1.0), (lambda v: v * 2.0)  # one qualified name, two bodies
+    assert programs.describe(plus) != programs.describe(times)
+    assert programs.describe(lambda v: v + 1.0) != programs.describe(lambda v: v + 2.0)
 
 
 def test_the_library_stores_nothing_until_an_entry_point_names_a_folder(tmp_path):
