@@ -9,7 +9,8 @@ summary (to stderr when ``-o -`` writes the output to stdout); ``--json`` prints
 Numbers may be negative in any notation (``--goal 0.45 -3.2e-03 0.43``). The command line computes
 in float64 (it turns ``jax_enable_x64`` on; importing the package does not), and keeps its
 compiled programs in JAX's persistent compilation cache (``$GDMP_CACHE_DIR``, default
-``~/.cache/gdmp_jax/jax``; ``--no-cache`` turns it off), so a second call loads them.
+``~/.cache/gdmp_jax/jax``) and its traced programs in the folder ``programs`` there
+(:mod:`gdmp_jax.programs`; ``--no-cache`` turns both off), so a second call loads them.
 
 Each subcommand is one module of :data:`COMMANDS` with ``add_parser(subparsers)`` and
 ``run(args) -> dict``; the method, robot and demonstration flags come from the registries.
