@@ -103,12 +103,13 @@ def _casadi_path(ca, path: GeometricPath, s):
 
 def ipopt_min_time(path: GeometricPath, lim: Limits, eta=None, joint_path: GeometricPath | None = None,
                    n_grid: int = 500, T_guess: float | None = None, sdot_start: float = 0.0,
-                   sdot_end: float = 0.0) -> float:
+                   sdot_end: float = 0.0, sddot_start: float = 0.0, sddot_end: float = 0.0) -> float:
     """CasADi Opti + IPOPT on the authors' formulation (facts.md section 2).
 
     State ``[s, sdot, sddot]``, input jerk held constant on each of ``n_grid`` intervals of
     ``dt = T / n_grid`` (integrated exactly), ``T`` free; ``s(0) = 0``, ``s(T) = s_f``,
-    ``sdot = sdot_start`` and ``sdot_end`` (default rest) and ``sddot = 0`` at the ends,
+    ``sdot = sdot_start`` and ``sdot_end`` (default rest) and ``sddot = sddot_start`` and
+    ``sddot_end`` (default 0) at the ends,
     ``sdot >= 0``; every limit of ``lim`` imposed at the grid points (task-space norms squared,
     joint limits per coordinate).
 
@@ -136,8 +137,8 @@ def ipopt_min_time(path: GeometricPath, lim: Limits, eta=None, joint_path: Geome
         s, v, a = x[0, k], x[1, k], x[2, k]
         opti.subject_to(x[:, k + 1] == ca.vertcat(s + v * dt + a * dt**2 / 2 + u[k] * dt**3 / 6,
                                                   v + a * dt + u[k] * dt**2 / 2, a + u[k] * dt))
-    opti.subject_to(x[:, 0] == ca.vertcat(0, float(sdot_start), 0))
-    opti.subject_to(x[:, -1] == ca.vertcat(s_f, float(sdot_end), 0))
+    opti.subject_to(x[:, 0] == ca.vertcat(0, float(sdot_start), float(sddot_start)))
+    opti.subject_to(x[:, -1] == ca.vertcat(s_f, float(sdot_end), float(sddot_end)))
     opti.subject_to(x[1, :] >= 0)
     opti.subject_to(T >= 1e-3)
     finite = lambda value: np.all(np.isfinite(np.asarray(value, float)))  # noqa: E731

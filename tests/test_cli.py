@@ -116,6 +116,22 @@ def test_plan_writes_phase_and_summary(tmp_path, insertion_model, insertion_join
         assert open(fig, "rb").read(8) == b"\x89PNG\r\n\x1a\n"
 
 
+def test_plan_takes_end_accelerations_with_a_jerk_limit(tmp_path, insertion_model, capsys):
+    """``--sdot-start/--sddot-start`` (and at the end) reach the jerk method: the phase starts and
+    ends at the given speed and acceleration (to 1e-6: the spline's value at the knots)."""
+    from gdmp_jax.io import save_model
+
+    save_model(tmp_path / "m.npz", insertion_model)
+    out = tmp_path / "p.csv"
+    args = ["plan", str(tmp_path / "m.npz"), "--sdot-max", "0.5", "--sddot-max", "2", "--sdddot-max", "50",
+            "--n-cells", "64", "--sdot-start", "0.1", "--sddot-start", "0.5", "--sdot-end", "0.1", "--sddot-end", "-0.5",
+            "-o", str(out), "--json"]
+    assert main(args) == 0
+    table = np.loadtxt(out, delimiter=",", skiprows=1)
+    np.testing.assert_allclose(table[[0, -1], 2], [0.1, 0.1], rtol=1e-6)
+    np.testing.assert_allclose(table[[0, -1], 3], [0.5, -0.5], rtol=1e-6)
+
+
 @pytest.mark.parametrize(
     "extra, match",
     [
@@ -123,6 +139,7 @@ def test_plan_writes_phase_and_summary(tmp_path, insertion_model, insertion_join
         ([], "no finite limit"),
         (["--panda-joint-limits"], "needs a model with joint data"),
         (["--sdot-max", "1", "--n-cells", "100"], "n_cells must be a multiple"),
+        (["--sdot-max", "0.5", "--sddot-max", "2", "--sddot-start", "1"], "sddot_start (an end acceleration) needs the jerk method"),
     ],
 )
 def test_plan_bad_input(tmp_path, insertion_model, capsys, extra, match):

@@ -275,3 +275,131 @@ def test_moving_ends_converge_on_fine_grids(insertion_model, ipopt):
     batch = jerk(path, lim, n, boundary=Boundary(0.0, np.array([0.0, 0.1])))
     rest = jerk(path, lim, n)
     np.testing.assert_allclose(np.asarray(batch.T_f), [float(rest.T_f), float(out.T_f)], rtol=1e-9)
+
+
+# End accelerations (Boundary.sddot_start / sddot_end, the jerk method only): the end control
+# points c_0 = -a h^2 / 6, c_+-1 = +-h v + a h^2 / 3, quadratic in h. Tolerances: IPOPT on the
+# same formulation and grid within 1e-6 relative (both solve to ~1e-10; measured ~2e-8); sdot and
+# sddot at the ends to 1e-8 relative (the finish holds the end control points at the last
+# iterate's h: the accelerations are a (h_last / h)^2); every limit to FEASIBLE.
+ACCELERATING = {"both": (0.3, 0.2, 2.0, -3.0), "from rest": (0.0, 0.0, 1.0, -1.0), "start": (0.3, 0.0, -1.5, 0.0)}
+LINE_LIMITS = {"sdot": 0.5, "sddot": 10.0, "sdddot": 100.0}
+
+
+def check_ends(out, path, v0, v1, a0, a1, sddot_max):
+    sdot, sddot = np.asarray(out.sdot), np.asarray(out.sddot)
+    np.testing.assert_allclose([sdot[0], sdot[-1]], [v0, v1], rtol=1e-8, atol=1e-12)
+    np.testing.assert_allclose([sddot[0], sddot[-1]], [a0, a1], rtol=1e-8, atol=1e-12 * sddot_max)
+    np.testing.assert_allclose([float(out.s[0]), float(out.s[-1])], [0.0, float(path.s_f)], atol=1e-12)
+    assert float(out.max_ratio) <= FEASIBLE
+
+
+@pytest.mark.parametrize("name", ACCELERATING)
+def test_end_accelerations_match_ipopt(name, lines, ipopt):
+    path = lines["L=2.142"]
+    v0, v1, a0, a1 = ACCELERATING[name]
+    lim = limits(**LINE_LIMITS)
+    out = jerk(path, lim, boundary=Boundary(v0, v1, a0, a1))
+    reference = ipopt(path, lim, n_grid=N, sdot_start=v0, sdot_end=v1, sddot_start=a0, sddot_end=a1)
+    assert abs(float(out.T_f) / reference - 1) < 1e-6, (float(out.T_f), reference)
+    check_ends(out, path, v0, v1, a0, a1, LINE_LIMITS["sddot"])
+    # the end accelerations change the optimum: not the phase with sddot = 0 at the ends
+    assert abs(float(out.T_f) / float(jerk(path, lim, boundary=Boundary(v0, v1)).T_f) - 1) > 1e-4
+
+
+def test_end_accelerations_on_the_insertion_path_match_ipopt(insertion_model, ipopt):
+    path, lim = insertion_model.path, limits(task_v=0.5, task_a=2.0, sdddot=50.0)
+    v0, v1, a0, a1 = 0.2, 0.1, 1.0, -0.5
+    out = jerk(path, lim, boundary=Boundary(v0, v1, a0, a1))
+    reference = ipopt(path, lim, n_grid=N, sdot_start=v0, sdot_end=v1, sddot_start=a0, sddot_end=a1)
+    assert abs(float(out.T_f) / reference - 1) < 1e-6, (float(out.T_f), reference)
+    check_ends(out, path, v0, v1, a0, a1, 2.0)
+
+
+@pytest.mark.parametrize("name", ACCELERATING)
+def test_the_start_with_end_accelerations_meets_every_row(name, lines):
+    # the interior point method starts from a point that meets every row, those next to the ends
+    # included (jerk._bump over a held stretch): its rows' largest value is below 0
+    import jax.numpy as jnp
+
+    from gdmp_jax.min_time import _jerk_rows as rows_
+    from gdmp_jax.min_time import jerk as jerk_module
+
+    path = lines["L=2.142"]
+    v0, v1, a0, a1 = ACCELERATING[name]
+    lim = limits(**LINE_LIMITS)
+    active = ("sdot", "sddot", "sdddot")
+    ends, accels = (jnp.asarray(v0), jnp.asarray(v1)), (jnp.asarray(a0), jnp.asarray(a1))
+    problem = rows_.Problem(path=path, eta=jnp.ones(3), joint_path=None, lim=lim, ends=ends, accels=accels)
+    c0, h0, _ = jerk_module._start(problem, active, N, 2 * N, moving=True)
+    g, _ = rows_.rows(rows_.control_points(c0, path.s_f, h0, ends, accels), h0, problem, active, True)
+    largest = max(float(np.max(x)) for x in g)
+    assert largest < 0.0, largest
+
+
+def test_zero_end_accelerations_are_the_solver_of_before(lines):
+    path = lines["L=2.142"]
+    lim = limits(**LINE_LIMITS)
+    for speeds in ((0.0, 0.0), (0.3, 0.2)):
+        before, zero = jerk(path, lim, boundary=Boundary(*speeds)), jerk(path, lim, boundary=Boundary(*speeds, 0.0, 0.0))
+        for field in ("T_f", "s", "sdot", "sddot", "sdddot", "ratios"):
+            np.testing.assert_array_equal(np.asarray(getattr(zero, field)), np.asarray(getattr(before, field)))
+    assert float(jerk(path, lim, boundary=Boundary(0.0, 0.0, 0.0, 0.0)).T_f) == 4.432795123826212
+
+
+def test_infeasible_end_accelerations(lines, insertion_model):
+    path = lines["L=2.142"]
+    lim = limits(**LINE_LIMITS)
+    with pytest.raises(ValueError, match="sddot_start=12 is infeasible.*largest feasible sddot_start is 10"):
+        jerk(path, lim, boundary=Boundary(0.3, 0.0, 12.0, 0.0))
+    with pytest.raises(ValueError, match="sddot_end=-11 is infeasible.*smallest feasible sddot_end is -10"):
+        jerk(path, lim, boundary=Boundary(0.3, 0.2, 0.0, -11.0))
+    with pytest.raises(ValueError, match="sddot_start=-1 is infeasible.*backwards.*smallest feasible sddot_start is 0"):
+        jerk(path, lim, boundary=Boundary(0.0, 0.2, -1.0, 0.0))
+    with pytest.raises(ValueError, match="sddot_end=1 is infeasible.*backwards.*largest feasible sddot_end is 0"):
+        jerk(path, lim, boundary=Boundary(0.3, 0.0, 0.0, 1.0))
+    with pytest.raises(ValueError, match="sdot_end=0.6 is infeasible.*largest feasible sdot_end is 0.5"):
+        jerk(path, lim, boundary=Boundary(0.3, 0.6, 1.0, 0.0))
+    # the jerk's reach: the speed changes by a^2 / (2 sdddot_max) while the acceleration ramps to 0
+    # (IPOPT reports (0.45, 0.4, 8, -8) infeasible; on the grid it was met only with long intervals)
+    with pytest.raises(ValueError, match=f"sddot_start=8 is infeasible.*above sdot_max.*largest feasible sddot_start "
+                                         f"is {np.sqrt(2 * 100.0 * 0.05):.6g}"):
+        jerk(path, lim, boundary=Boundary(0.45, 0.4, 8.0, -8.0))
+    with pytest.raises(ValueError, match=f"sddot_end=-8 is infeasible.*above sdot_max.*smallest feasible sddot_end "
+                                         f"is {-np.sqrt(2 * 100.0 * 0.1):.6g}"):
+        jerk(path, lim, boundary=Boundary(0.3, 0.4, 0.0, -8.0))
+    with pytest.raises(ValueError, match=f"sddot_start=-8 is infeasible.*below 0.*smallest feasible sddot_start "
+                                         f"is {-np.sqrt(2 * 100.0 * 0.1):.6g}"):
+        jerk(path, lim, boundary=Boundary(0.1, 0.0, -8.0, 0.0))
+    # on the curved path the task acceleration |E (y'' v^2 + y' a)| <= task_a caps a at the end:
+    # the largest feasible value against the root of that quadratic, found here by bisection
+    curved, task = insertion_model.path, limits(task_v=0.5, task_a=2.0, sdddot=50.0)
+    _, dy, ddy = (np.asarray(x) for x in evaluate(curved, curved.s_f, order=2))
+    lo, hi = 0.0, 100.0
+    for _ in range(200):
+        mid = (lo + hi) / 2
+        lo, hi = (mid, hi) if np.linalg.norm(ddy * 0.1**2 + dy * mid) <= 2.0 else (lo, mid)
+    with pytest.raises(ValueError, match=f"sddot_end=30 is infeasible.*largest feasible sddot_end is {lo:.6g}"):
+        jerk(curved, task, boundary=Boundary(0.2, 0.1, 0.0, 30.0))
+    # the other methods take no end accelerations
+    with pytest.raises(ValueError, match="boundary sddot_start .*needs the jerk method"):
+        min_time_phase(path, limits(sdot=0.5, sddot=10.0), method="exact", boundary=Boundary(0.3, 0.0, 1.0))
+    with pytest.raises(ValueError, match="boundary sddot_end .*needs the jerk method"):
+        min_time_phase(path, lim, method="gradient", boundary=Boundary(0.0, 0.0, None, -1.0))
+    with pytest.raises(ValueError, match="boundary sddot_start must be finite"):
+        jerk(path, lim, boundary=Boundary(0.3, 0.0, np.nan))
+
+
+def test_gradient_in_the_end_accelerations_matches_finite_differences(lines):
+    path = lines["L=2.142"]
+    lim = limits(**LINE_LIMITS)
+
+    def T_f(a0, a1):
+        return jerk(path, lim, degree=2, boundary=Boundary(0.3, 0.2, a0, a1)).T_f
+
+    grad = jax.grad(T_f, argnums=(0, 1))(2.0, -3.0)  # the envelope theorem through the end control points
+    step = 1e-3
+    fd = [(float(T_f(2.0 + step, -3.0)) - float(T_f(2.0 - step, -3.0))) / (2 * step),
+          (float(T_f(2.0, -3.0 + step)) - float(T_f(2.0, -3.0 - step))) / (2 * step)]
+    assert fd[0] < -1e-4 and fd[1] > 1e-4, fd  # accelerating out of the start and braking into the end help
+    np.testing.assert_allclose([float(g) for g in grad], fd, rtol=1e-5)  # measured 4e-7

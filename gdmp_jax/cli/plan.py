@@ -23,9 +23,13 @@ def add_parser(subparsers) -> None:
     p.add_argument("--panda-torque-limits", action="store_true",
                    help="the Panda joint torque limits tau_max along q*(s) (rigid-body dynamics of its model; no jerk limit)")
     p.add_argument("--sdot-start", type=float, default=0.0, metavar="V",
-                   help="phase velocity at the start [m/s] (default 0: rest; with a jerk limit sddot = 0 there)")
+                   help="phase velocity at the start [m/s] (default 0: rest)")
     p.add_argument("--sdot-end", type=float, default=0.0, metavar="V",
-                   help="phase velocity at the end [m/s] (default 0: rest; with a jerk limit sddot = 0 there)")
+                   help="phase velocity at the end [m/s] (default 0: rest)")
+    p.add_argument("--sddot-start", type=float, metavar="A",
+                   help="phase acceleration at the start [m/s^2] (with a jerk limit only; default 0)")
+    p.add_argument("--sddot-end", type=float, metavar="A",
+                   help="phase acceleration at the end [m/s^2] (with a jerk limit only; default 0)")
     p.add_argument("--angular-vmax", type=float, metavar="W",
                    help="limit on the norm of the angular velocity [rad/s] (a model with an orientation)")
     p.add_argument("--n-cells", type=int, default=512, help="spline cells in time (a multiple of 16, default 512)")
@@ -37,7 +41,7 @@ def add_parser(subparsers) -> None:
 
 def plan_phase(model, *, sdot_max=None, sddot_max=None, sdddot_max=None, task_vmax=None, task_amax=None,
                joint_limits: bool = False, angular_vmax=None, n_cells: int = 512, torque_limits: bool = False,
-               sdot_start: float = 0.0, sdot_end: float = 0.0):
+               sdot_start: float = 0.0, sdot_end: float = 0.0, sddot_start=None, sddot_end=None):
     """The min-time phase of the GDMP ``model`` (eq. 23-26); a limit that is None does not bind.
 
     Parameters
@@ -48,7 +52,8 @@ def plan_phase(model, *, sdot_max=None, sddot_max=None, sdddot_max=None, task_vm
         with an orientation). n_cells : spline cells in time. torque_limits : the Panda's joint
         torque limits (:data:`~gdmp_jax.robot.panda_torque.TAU_MAX`, with
         :func:`~gdmp_jax.robot.dynamics.panda_inverse_dynamics`). sdot_start, sdot_end : the
-        phase velocity at the ends (:class:`~gdmp_jax.min_time.Boundary`).
+        phase velocity at the ends; sddot_start, sddot_end : its acceleration there, with a jerk
+        limit (None: 0) (:class:`~gdmp_jax.min_time.Boundary`).
     """
     from gdmp_jax.min_time import Boundary, limits, min_time_phase
     from gdmp_jax.robot.dynamics import panda_inverse_dynamics
@@ -70,7 +75,7 @@ def plan_phase(model, *, sdot_max=None, sddot_max=None, sdddot_max=None, task_vm
     return min_time_phase(model.path, lim, joint_path=model.joints if joint_limits or torque_limits else None,
                           n_cells=n_cells, orientation=model.orientation, angular_v=unlimited(angular_vmax),
                           dynamics=panda_inverse_dynamics() if torque_limits else None,
-                          boundary=Boundary(sdot_start, sdot_end))
+                          boundary=Boundary(sdot_start, sdot_end, sddot_start, sddot_end))
 
 
 def plan_json(result) -> dict:
@@ -92,7 +97,8 @@ def run(args) -> dict:
     result = plan_phase(model, sdot_max=args.sdot_max, sddot_max=args.sddot_max, sdddot_max=args.sdddot_max,
                         task_vmax=args.task_vmax, task_amax=args.task_amax, joint_limits=args.panda_joint_limits,
                         angular_vmax=args.angular_vmax, n_cells=args.n_cells, torque_limits=args.panda_torque_limits,
-                        sdot_start=args.sdot_start, sdot_end=args.sdot_end)
+                        sdot_start=args.sdot_start, sdot_end=args.sdot_end, sddot_start=args.sddot_start,
+                        sddot_end=args.sddot_end)
     if bag:
         joints = None if model.joints is None else bags.joint_points(model.joints, result.s, result.sdot, result.sddot)
         output = bags.write_trajectory(args.output, result.t, *bags.path_poses(model, result.s), joints)

@@ -84,8 +84,9 @@ def min_time_phase(path: GeometricPath, lim: Limits, eta=None, joint_path: Geome
         ``lim.joint_torque`` (:mod:`gdmp_jax.min_time.torque`), e.g.
         :func:`gdmp_jax.robot.dynamics.panda_inverse_dynamics`; the exact method only.
     boundary : :class:`Boundary`, ``sdot`` at both ends (default rest); the exact and the jerk
-        methods (the jerk method's ``sddot`` is 0 at both ends). Infeasible boundary states are
-        a ``ValueError`` naming the largest feasible value.
+        methods. The jerk method also takes ``sddot`` at both ends (``sddot_start``,
+        ``sddot_end``, default 0), the others refuse nonzero ones. Infeasible boundary states
+        are a ``ValueError`` naming the largest feasible value (or the limit broken at an end).
 
     Returns
     -------
@@ -107,7 +108,7 @@ def min_time_phase(path: GeometricPath, lim: Limits, eta=None, joint_path: Geome
     concrete = _validation.is_concrete(lim, path, joint_path, eta, boundary)
     boundary = check_boundary(Boundary(*boundary)) if boundary is not None and concrete else boundary
     batch_shape = jnp.broadcast_shapes(path.weights.shape[:-2], *(jnp.shape(x) for x in lim[:5]),
-                                       *(jnp.shape(x)[:-1] for x in lim[5:]), *map(jnp.shape, boundary or ()))
+                                       *(jnp.shape(x)[:-1] for x in lim[5:]), *(jnp.shape(x) for x in boundary or () if x is not None))
     degree = check_problem(path, lim, joint_path, degree, concrete)
     exact, angular = _choose_method(method, degree, n_intervals, orientation, angular_v, batch_shape)
     jerk = not exact and method in ("auto", "jerk")
@@ -122,7 +123,7 @@ def min_time_phase(path: GeometricPath, lim: Limits, eta=None, joint_path: Geome
         x_cap = _exact.angular_cap(orientation, angular_v) if angular else None
         return _exact.solve(path, eta, joint_path, lim, batch_shape=tuple(batch_shape), shared=shared, active=active,
                             n_intervals=int(n_intervals), n_samples=n_cells * oversample + 1, concrete=concrete,
-                            x_cap=x_cap, dynamics=dynamics, boundary=boundary or Boundary())
+                            x_cap=x_cap, dynamics=dynamics, boundary=tuple(boundary or Boundary())[:2])
     if jerk:
         return _jerk.solve(path, eta, joint_path, lim, batch_shape=tuple(batch_shape), shared=shared, active=active,
                            n_intervals=n_cells * oversample, concrete=concrete, boundary=boundary or Boundary())
@@ -156,6 +157,8 @@ def _exact_only(exact: bool, jerk: bool, lim: Limits, dynamics, boundary, concre
     torque limits where the jerk or the gradient method solves the problem, and for moving ends
     (a nonzero :class:`Boundary`; any when traced) where the gradient method does (the exact and
     the jerk methods take them)."""
+    if not jerk and boundary is not None:
+        _no_end_accelerations(boundary, concrete, "the exact" if exact else "the gradient")
     torque = concrete and bool(np.any(np.isfinite(np.asarray(lim.joint_torque))))
     if torque and dynamics is None:
         raise ValueError("joint_torque limits need the robot's inverse dynamics: pass dynamics=, e.g. "
@@ -165,10 +168,19 @@ def _exact_only(exact: bool, jerk: bool, lim: Limits, dynamics, boundary, concre
         return active, dynamics if "joint_torque" in active else None
     if torque or (dynamics is not None and not concrete):
         raise ValueError("joint torque limits need the exact method (no jerk limit): the jerk and gradient solvers do not take them")
-    if not jerk and boundary is not None and (not concrete or any(np.any(np.asarray(x) != 0) for x in boundary)):
+    if not jerk and boundary is not None and (not concrete or any(np.any(np.asarray(x) != 0) for x in boundary[:2])):
         raise ValueError("a boundary other than rest needs the jerk or the exact method: the gradient solver's "
                          "phase starts and ends at rest")
     return tuple(name for name in active if name != "joint_torque"), None
+
+
+def _no_end_accelerations(boundary, concrete: bool, method: str) -> None:
+    """``ValueError`` naming the field where ``boundary`` gives a nonzero end acceleration (any
+    given one when traced) to a method other than the jerk method."""
+    for name, value in zip(Boundary._fields[2:], tuple(boundary)[2:]):
+        if value is not None and (not concrete or np.any(np.asarray(value) != 0)):
+            raise ValueError(f"boundary {name} (an end acceleration) needs the jerk method (method='jerk' with a "
+                             f"jerk limit): {method} method does not take end accelerations")
 
 
 def _check_sizes(degree: int, n_cells: int, oversample: int, schedule: Schedule) -> Schedule:

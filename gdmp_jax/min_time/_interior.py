@@ -86,7 +86,7 @@ def _to_boundary(x, dx, fraction):
 def _iterate(state: State, problem, active, h_ref, tol: float, regularise: float, refine: bool = False) -> State:
     """The measures at ``state`` and, unless it has converged, one predictor-corrector step (with
     ``refine``, static, the Newton steps of the problems with a moving end are refined once)."""
-    c = rows_.control_points(state.c, problem.path.s_f, state.h, problem.ends)
+    c = rows_.control_points(state.c, problem.path.s_f, state.h, problem.ends, problem.accels)
     g, J = rows_.rows(c, state.h, problem, active, refine)
     s, lam = state.slack, state.lam
     m = sum(x.size for x in jax.tree_util.tree_leaves(s))
@@ -97,7 +97,7 @@ def _iterate(state: State, problem, active, h_ref, tol: float, regularise: float
     dual = jnp.maximum(jnp.max(jnp.abs(v), initial=0.0) / (jnp.max(scale_c, initial=0.0) + 1e-300),
                        jnp.abs(v_h + 1.0 / h_ref) / (scale_h + 1.0 / h_ref))
     residual = _largest(r_p)
-    moving = (problem.ends[0] != 0) | (problem.ends[1] != 0)  # the finish then moves the end speeds
+    moving = rows_.moving(problem)  # the finish then moves the end speeds (and accelerations)
     if refine:  # and with moving ends no closer than the jerk rows resolve (RESOLUTION)
         jerk = problem.lim.sdddot if "sdddot" in active else jnp.inf
         floor = RESOLUTION * jnp.finfo(c.dtype).eps * problem.path.s_f / (jerk * state.h**3)
@@ -144,7 +144,8 @@ def interior_point(problem, active, c0, h0, iterations: int, tol: float, regular
     The slacks start at the rows' margins (at least 1e-8) and the multipliers at
     ``1 / (m s)``, ``m`` the number of rows (about the multipliers of the objective ``h / h0``).
     """
-    g, _ = rows_.rows(rows_.control_points(c0, problem.path.s_f, h0, problem.ends), h0, problem, active, refine)
+    g, _ = rows_.rows(rows_.control_points(c0, problem.path.s_f, h0, problem.ends, problem.accels), h0, problem, active,
+                      refine)
     slack = _tm(lambda x: jnp.maximum(-x, 1e-8), g)
     m = sum(x.size for x in jax.tree_util.tree_leaves(slack))
     one = jnp.ones((), c0.dtype)

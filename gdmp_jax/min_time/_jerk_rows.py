@@ -5,7 +5,10 @@ uniform knots, i.e. ``s(t) = sum_m c_m B(t / h - m)``, ``m = -1 .. N + 1``, with
 centred cubic B-spline. The ends fix ``s = 0``, ``h sdot = h v0``, ``sddot = 0`` at knot 0 and
 ``s = s_f``, ``h sdot = h v1``, ``sddot = 0`` at knot N (``v0 = v1 = 0``: rest), i.e.
 ``c_-1, c_0, c_1 = -h v0, 0, h v0`` and ``c_N-1, c_N, c_N+1 = s_f - h v1, s_f, s_f + h v1``:
-linear in ``h``, so the rows near the ends gain chain terms in their ``h``-derivatives. At knot ``k``
+linear in ``h``, so the rows near the ends gain chain terms in their ``h``-derivatives. Given end
+accelerations ``a0``, ``a1`` (``Problem.accels``; None: 0) add ``a h^2 (1/3, -1/6, 1/3)`` to each
+end's three (the spline of ``v t + a t^2 / 2``: ``c_k = s(k h) - h^2 a / 6``), quadratic in
+``h``: the chain terms then depend on ``h``, the structure is the same. At knot ``k``
 
     s = (c_k-1 + 4 c_k + c_k+1) / 6,  h sdot = (c_k+1 - c_k-1) / 2,  h^2 sddot = c_k-1 - 2 c_k + c_k+1,
 
@@ -29,8 +32,8 @@ import numpy as np
 from gdmp_jax.min_time import _banded
 from gdmp_jax.path import evaluate
 
-__all__ = ["Problem", "control_points", "curvature", "end_speeds", "knot_values", "normal_factor", "normal_times",
-           "required_h", "rows", "times", "transpose_times"]
+__all__ = ["Problem", "control_points", "curvature", "end_speeds", "end_states", "knot_values", "normal_factor",
+           "normal_times", "required_h", "rows", "times", "transpose_times"]
 
 _tree_map = jax.tree_util.tree_map
 
@@ -38,17 +41,21 @@ _tree_map = jax.tree_util.tree_map
 KNOT = np.array([[1 / 6, 4 / 6, 1 / 6], [-0.5, 0.0, 0.5], [1.0, -2.0, 1.0]])
 #: h^3 sdddot on interval k from (c_k-1, c_k, c_k+1, c_k+2)
 JERK = np.array([-1.0, 3.0, -3.0, 1.0])
+#: an end's three control points per unit of ``a h^2`` (``a`` its acceleration)
+ACCEL = np.array([1 / 3, -1 / 6, 1 / 3])
 
 
 class Problem(NamedTuple):
-    """One problem: the paths, ``eta`` (d,), :class:`~gdmp_jax.min_time.Limits` and the end
-    speeds ``ends = (v0, v1)`` (``sdot`` at both ends; default rest)."""
+    """One problem: the paths, ``eta`` (d,), :class:`~gdmp_jax.min_time.Limits`, the end
+    speeds ``ends = (v0, v1)`` (``sdot`` at both ends; default rest) and the end accelerations
+    ``accels = (a0, a1)`` (``sddot`` there; None, the default, is 0 and leaves them out of the graph)."""
 
     path: object
     eta: jax.Array
     joint_path: object
     lim: object
     ends: tuple = (0.0, 0.0)
+    accels: tuple | None = None
 
 
 def _point_rows(local, problem: Problem, active):
@@ -109,25 +116,40 @@ def curvature(c, h, lam_knot, problem: Problem, active):
     y, dy, p = jax.vmap(at_knot)(local[1:-1])  # (N - 1, k, d), (N - 1, k, d, 3), (N - 1, k)
     scale = h ** (-p / 2)
     on_local = dy * scale[..., None, None]
-    slope, _ = _end_slopes(c.shape[0] - 3, problem.ends, c.dtype)
+    slope, _ = _end_slopes(c.shape[0] - 3, problem.ends, c.dtype, h, problem.accels)
     on_h = (-p / 2 * scale / h)[..., None] * y + jnp.einsum("nkdi,ni->nkd", on_local, slope[1:-1])
     Jw = jnp.concatenate([on_local, on_h[..., None]], -1)
     lam = lam_knot[:, first: first + p.shape[-1]]
     return 2.0 * jnp.einsum("nk,nkdi,nkdj->nij", lam, Jw, Jw)
 
 
-def control_points(c_free, s_f, h=0.0, ends=(0.0, 0.0)):
-    """All ``N + 3`` control points from the ``N - 3`` free ones, ``h`` and the end speeds
-    ``ends = (v0, v1)`` (module docstring; rest by default)."""
+def control_points(c_free, s_f, h=0.0, ends=(0.0, 0.0), accels=None):
+    """All ``N + 3`` control points from the ``N - 3`` free ones, ``h``, the end speeds
+    ``ends = (v0, v1)`` and the end accelerations ``accels = (a0, a1)`` (module docstring; rest
+    by default; None: no acceleration)."""
     v0, v1 = (jnp.asarray(v, c_free.dtype) * h for v in ends)
     start, end = jnp.stack([-v0, jnp.zeros_like(v0), v0]), s_f + jnp.stack([-v1, jnp.zeros_like(v1), v1])
-    return jnp.concatenate([start, c_free, end])
+    c = jnp.concatenate([start, c_free, end])
+    if accels is not None:
+        c = c + jnp.asarray(h, c_free.dtype) ** 2 * _accel_points(c_free.shape[0] + 3, accels, c_free.dtype)
+    return c
 
 
-def _end_slopes(N: int, ends, dtype):
+def _end_slopes(N: int, ends, dtype, h=None, accels=None):
     """``d (s, h sdot, h^2 sddot) / dh`` at the N + 1 knots and ``d (h^3 sdddot) / dh`` on the N
-    intervals through the end control points (zero away from the ends)."""
-    return knot_values(control_points(jnp.zeros(N - 3, dtype), 0.0, 1.0, ends))
+    intervals through the end control points (zero away from the ends) at ``h`` (with
+    ``accels``; without them they do not depend on ``h``)."""
+    dc = control_points(jnp.zeros(N - 3, dtype), 0.0, 1.0, ends)
+    if accels is not None:  # d (a h^2) / dh = 2 a h
+        dc = dc + 2 * h * _accel_points(N, accels, dtype)
+    return knot_values(dc)
+
+
+def _accel_points(N: int, accels, dtype):
+    """The ``N + 3`` control points' part per unit of ``h^2`` from the end accelerations."""
+    shape = jnp.asarray(ACCEL, dtype)
+    a0, a1 = (jnp.asarray(a, dtype) for a in accels)
+    return jnp.concatenate([a0 * shape, jnp.zeros(N - 3, dtype), a1 * shape])
 
 
 def knot_values(c, nested=False):
@@ -145,9 +167,17 @@ def knot_values(c, nested=False):
     return windows @ jnp.asarray(KNOT.T, c.dtype), jerk
 
 
+def moving(problem: Problem):
+    """(traced) whether an end of ``problem`` moves: a nonzero end speed or end acceleration."""
+    flag = (problem.ends[0] != 0) | (problem.ends[1] != 0)
+    if problem.accels is not None:
+        flag = flag | (problem.accels[0] != 0) | (problem.accels[1] != 0)
+    return flag
+
+
 def _moving(problem: Problem, nested: bool):
     """``nested`` (static) for :func:`knot_values`: whether an end of ``problem`` moves (traced), or False."""
-    return ((problem.ends[0] != 0) | (problem.ends[1] != 0)) if nested else False
+    return moving(problem) if nested else False
 
 
 def rows(c, h, problem: Problem, active, nested: bool = False):
@@ -169,7 +199,7 @@ def rows(c, h, problem: Problem, active, nested: bool = False):
     dR, (R, p, b) = jax.vmap(jax.jacfwd(values, has_aux=True))(local[1:-1])
     scale = h ** (-p)
     g_knot = R * scale - b
-    slope, slope_jerk = _end_slopes(c.shape[0] - 3, problem.ends, c.dtype)
+    slope, slope_jerk = _end_slopes(c.shape[0] - 3, problem.ends, c.dtype, h, problem.accels)
     on_h = -p * R * scale / h + jnp.einsum("kri,ki->kr", dR, slope[1:-1]) * scale
     J_knot = jnp.concatenate([dR * scale[..., None], on_h[..., None]], -1)
     if "sdddot" not in active:
@@ -201,6 +231,68 @@ def end_speeds(problem: Problem, active):
     R, p, b = jax.vmap(lambda x: _point_rows(x, problem, active))(local)
     need = jnp.max(jnp.where(b > 0, jnp.maximum(R, 0.0) ** (1.0 / p), 0.0), axis=-1)
     return jnp.where(need > 0, 1.0 / jnp.where(need > 0, need, 1.0), jnp.inf)
+
+
+def _interval(A, B, C):
+    """``(lo, hi)``: the ``x`` with ``A x^2 + 2 B x + C <= 0`` for ``A >= 0`` (an interval; empty:
+    ``lo > hi``), elementwise."""
+    disc = B * B - A * C
+    root = jnp.sqrt(jnp.maximum(disc, 0.0))
+    safe_A = jnp.where(A > 0, A, 1.0)
+    quad = (jnp.where(disc >= 0, (-B - root) / safe_A, jnp.inf), jnp.where(disc >= 0, (-B + root) / safe_A, -jnp.inf))
+    safe_B = jnp.where(B != 0, B, 1.0)
+    edge = -C / (2 * safe_B)  # A = 0: 2 B x + C <= 0
+    lin = (jnp.where(B > 0, -jnp.inf, jnp.where(B < 0, edge, jnp.where(C <= 0, -jnp.inf, jnp.inf))),
+           jnp.where(B > 0, edge, jnp.where(B < 0, jnp.inf, jnp.where(C <= 0, jnp.inf, -jnp.inf))))
+    return jnp.where(A > 0, quad[0], lin[0]), jnp.where(A > 0, quad[1], lin[1])
+
+
+def end_states(problem: Problem, active, accels):
+    """(2, 7) the end states' room at knots 0 and N, whose rows do not depend on ``h``: per end
+    ``v_cap`` (the largest speed of the speed rows), ``a_lo, a_hi`` (the accelerations whose
+    rows hold at the end's speed ``problem.ends``) and ``w_lo, w_hi`` (the squared speeds whose
+    rows hold at the end's acceleration ``accels``, ``v_cap^2`` included). Every acceleration
+    row is ``|u w + r a|^2 <= L^2`` in ``w = sdot^2`` and ``a = sddot`` (``sddot``: ``u = 0,
+    r = 1``; task: ``u = E y*''``, ``r = E y*'``; joints per coordinate: ``q*''``, ``q*'``), a
+    quadratic in either: an interval (:func:`_interval`). Last, the jerk's reach: the
+    accelerations from which the speed stays in ``[0, sdot_max]`` while the acceleration ramps to
+    0 at ``sdddot_max`` (it changes by ``a^2 / (2 sdddot_max)`` at least), ``(lo, hi)``."""
+    dtype = problem.path.weights.dtype
+    s = jnp.stack([jnp.zeros((), dtype), jnp.asarray(problem.path.s_f, dtype)])
+    v_cap = end_speeds(problem, tuple(name for name in active if name in ("sdot", "task_v", "joint_v")))
+    w = jnp.stack([jnp.asarray(v, dtype) for v in problem.ends]) ** 2
+    a = jnp.stack([jnp.asarray(x, dtype) for x in accels])
+    lim = problem.lim
+    terms = []  # (u, r, L, kind) of the acceleration rows, (2, k) each
+    if "sddot" in active:
+        terms.append((jnp.zeros((2, 1), dtype), jnp.ones((2, 1), dtype), jnp.broadcast_to(lim.sddot, (2, 1)), None))
+    if "task_a" in active:
+        _, dy, ddy = jax.vmap(lambda x: evaluate(problem.path, x, order=2))(s)
+        terms.append((problem.eta * ddy, problem.eta * dy, jnp.broadcast_to(lim.task_a, (2, 1)), "sum"))
+    if "joint_a" in active:
+        _, dq, ddq = jax.vmap(lambda x: evaluate(problem.joint_path, x, order=2))(s)
+        terms.append((ddq, dq, jnp.broadcast_to(lim.joint_a, ddq.shape), None))
+    lo, hi = jnp.full(2, -jnp.inf, dtype), jnp.full(2, jnp.inf, dtype)
+    w_lo, w_hi = jnp.zeros(2, dtype), v_cap**2
+    for u, r, L, kind in terms:
+        if kind == "sum":  # one row: |u w + r a|^2 over the task's coordinates
+            uu, ur, rr, L = jnp.sum(u * u, -1), jnp.sum(u * r, -1), jnp.sum(r * r, -1), L[:, 0]
+        else:
+            uu, ur, rr = u * u, u * r, r * r
+        w_, a_ = (w, a) if kind == "sum" else (w[:, None], a[:, None])
+        in_a = _interval(rr, ur * w_, uu * w_**2 - L**2)
+        in_w = _interval(uu, ur * a_, rr * a_**2 - L**2)
+        reduce = (lambda x, f: x) if kind == "sum" else (lambda x, f: f(x, axis=-1))
+        lo, hi = jnp.maximum(lo, reduce(in_a[0], jnp.max)), jnp.minimum(hi, reduce(in_a[1], jnp.min))
+        w_lo, w_hi = jnp.maximum(w_lo, reduce(in_w[0], jnp.max)), jnp.minimum(w_hi, reduce(in_w[1], jnp.min))
+    jerk = lim.sdddot if "sdddot" in active else jnp.inf
+    top = lim.sdot if "sdot" in active else jnp.inf
+    v = jnp.sqrt(w)
+    room = (v, jnp.maximum(top - v, 0.0))  # the speed's room below and above
+    down, up = (jnp.where(jnp.isfinite(jerk) & jnp.isfinite(x), jnp.sqrt(2 * jerk * x), jnp.inf) for x in room)
+    # the start: braking by down, speeding up by up; the end (time reversed): the other way round
+    reach_lo, reach_hi = jnp.stack([-down[0], -up[1]]), jnp.stack([up[0], down[1]])
+    return jnp.stack([v_cap, lo, hi, w_lo, w_hi, reach_lo, reach_hi], -1)
 
 
 def _place(x, offset: int, N: int):

@@ -2,7 +2,7 @@
 
 The formulation is the one of :func:`gdmp_jax.peers.ipopt_min_time` (the authors', facts.md
 section 2): ``N`` uniform intervals of time ``h = T_f / N``, the jerk constant on each and
-integrated exactly, rest at both ends or ``sdot`` given there with ``sddot = 0``
+integrated exactly, rest at both ends or ``sdot`` and ``sddot`` (default 0) given there
 (:class:`~gdmp_jax.min_time.limits.Boundary`), every limit of (24)-(26) at the grid points and
 the jerk on every interval. So ``T_f`` equals IPOPT's on the same ``N`` (to the solvers'
 tolerances), and converges to the continuous optimum from above as ``N`` grows (facts.md section 5). The
@@ -30,7 +30,12 @@ and on every interval; moving ends' control points are held at the last ``h``, s
 are ``v h_last / h``, within ~1e-9 of ``v`` (the rows' residual is then held to ``1e2 tol``, or to
 what the jerk rows resolve on fine grids: :data:`~gdmp_jax.min_time._interior.RESOLUTION`). The
 rows at the end knots do not depend on ``h``: with ``sddot = 0`` they cap the end speeds
-(:func:`check_end_speeds`).
+(:func:`check_end_speeds`), with given end accelerations they bound each end's ``(sdot, sddot)``
+(:func:`check_end_states`). An end acceleration ``a`` makes the end control points quadratic in
+``h`` (:func:`~gdmp_jax.min_time._jerk_rows.control_points`); the start then adds to the moving
+start's shape a bump of jerk at most half the limit that gives the end its acceleration
+(:func:`_bump`), over a held stretch lengthened by the bump's time. Zero end accelerations (or
+none given) compile the solver of before them, bit for bit.
 ``jax.grad`` of ``T_f`` with respect to the limits, the paths, ``eta`` and the end speeds is the
 envelope theorem's ``dT_f / dtheta = N h_0 sum_i lambda_i dg_i / dtheta`` at the solution; the
 samples carry no gradient.
@@ -54,10 +59,16 @@ from gdmp_jax.min_time.limits import Boundary, Limits, broadcast_problem
 from gdmp_jax.min_time.ratios import MinTimePhase, derivative_ratios
 from gdmp_jax.min_time.topp import topp
 
-__all__ = ["JerkSolution", "check_end_speeds", "check_intervals", "jerk_topp", "sample_knots", "solve"]
+__all__ = ["JerkSolution", "check_end_speeds", "check_end_states", "check_intervals", "jerk_topp", "sample_knots", "solve"]
 
 #: The most interior-point iterations (8-25 are taken on the tested problems; see docs/min-time.md).
 ITERATIONS = 100
+#: An end acceleration ``a`` enters the start as the bump ``a t^2 / 2 (1 - t / tau)^3`` over
+#: ``tau = BUMP |a| / sdddot_max`` (at least four intervals): its jerk is at most ``9 |a| / tau``,
+#: half the limit (:func:`_bump`).
+BUMP = 18.0
+#: ... and at most this share of the start's duration
+BUMP_SHARE = 0.5
 
 
 class JerkSolution(NamedTuple):
@@ -126,6 +137,19 @@ def _averaged(solution, s_f, N: int, width, ends, slow=None):
     return jnp.clip(c, 0.0, s_f), h
 
 
+def _bump(t, a, tau, h):
+    """The control points (at times ``t`` from the end) of ``e(t) = a t^2 / 2 (1 - t / tau)^3`` on
+    ``[0, tau]`` (0 after; ``tau = 0``: none), ``e - h^2 e_2 / 6`` (``e_k`` its k-th derivative;
+    exact for cubics): ``e``, ``e_1`` vanish at 0 and ``e_2(0) = a``, so added to a shape whose
+    end is straight it gives that end the acceleration ``a`` and the end control points of
+    :func:`~gdmp_jax.min_time._jerk_rows.control_points`; ``e, e_1, e_2`` vanish at ``tau``, and
+    ``|e_3| <= 9 |a| / tau``, ``|e_1| <= 0.064 |a| tau``, ``e_2 / a`` in ``[-0.38, 1]``."""
+    safe = jnp.where(tau > 0, tau, 1.0)
+    u = jnp.clip(t / safe, 0.0, 1.0)
+    value = a * t**2 / 2 * (1 - u) ** 3 - h**2 * a * (1 - 9 * u + 18 * u**2 - 10 * u**3) / 6
+    return jnp.where((tau > 0) & (t < tau), value, 0.0)
+
+
 def _moving_start(problem: rows_.Problem, active, N: int, n_topp: int, margin: float, solution, width, second,
                   joints):
     """The start ``(c_free, h)`` for moving ends that meets every row, those next to the ends
@@ -133,12 +157,21 @@ def _moving_start(problem: rows_.Problem, active, N: int, n_topp: int, margin: f
     where an end does not allow it), held at them for half a window next to each moving end (so
     that the average is exactly the end's straight line there), averaged, and slowed by ``margin``
     in the middle and by ``m`` at the moving ends, which brings the end speeds back to ``v0, v1``
-    with the shape's own end control points."""
+    with the shape's own end control points. With end accelerations (``problem.accels``) each
+    moving end is held longer, by the time ``tau`` of its :func:`_bump`, which is added to the
+    shape there (at a resting end's speed the bump is added to the shape's own ramp)."""
     dtype = problem.path.weights.dtype
     v0, v1 = (jnp.asarray(v, dtype) for v in problem.ends)
     s_f = problem.path.s_f
     delta = s_f / n_topp
     caps = rows_.end_speeds(problem, active)  # the end rows (sddot = 0 there) cap each end speed
+    taus = (0.0, 0.0)
+    if problem.accels is not None:
+        jerk = problem.lim.sdddot if "sdddot" in active else jnp.inf
+        h_est = margin * (solution.T_f + width) / N
+        taus = tuple(jnp.where(a != 0, jnp.minimum(jnp.maximum(BUMP * jnp.abs(a) / jerk, 4 * h_est),
+                                                   BUMP_SHARE * N * h_est), 0.0)
+                     for a in (jnp.asarray(x, dtype) for x in problem.accels))
 
     def room(v, cap, x_near):  # the largest scale an end allows (inf at rest)
         return jnp.where(v > 0, jnp.minimum(cap, jnp.sqrt(jnp.maximum(x_near, 0.0))) / jnp.where(v > 0, v, 1.0),
@@ -146,12 +179,13 @@ def _moving_start(problem: rows_.Problem, active, N: int, n_topp: int, margin: f
 
     # at the start: controllable (K) over the held stretch; at the end: the solution's speed where
     # the held stretch begins (a faster one is reachable there, and is held to the end)
-    held = [margin * v * width / 2 + delta for v in (v0, v1)]
+    held = [margin * v * (width / 2 + tau) + delta for v, tau in zip((v0, v1), taus)]
     K_start = jnp.min(jnp.where(solution.s <= held[0], solution.K, jnp.inf))
     x_end = jnp.interp(s_f - held[1], solution.s, solution.x)
     m = jnp.clip(jnp.minimum(room(v0, caps[0], K_start), room(v1, caps[1], x_end)), 1.0, margin)
     V0, V1 = m * v0, m * v1
-    reach = [m * v * width / 2 + delta for v in (v0, v1)]  # hold the scaled end speeds over half a window
+    # hold the scaled end speeds over half a window (and a bump's time)
+    reach = [m * v * width / 2 + margin * v * tau + delta for v, tau in zip((v0, v1), taus)]
 
     def cap(s):
         return jnp.where((V0 > 0) & (s < reach[0]), V0**2, jnp.where((V1 > 0) & (s > s_f - reach[1]), V1**2, jnp.inf))
@@ -159,7 +193,12 @@ def _moving_start(problem: rows_.Problem, active, N: int, n_topp: int, margin: f
     scaled = topp(problem.path, problem.lim, problem.eta, joints, n_topp, second, x_cap=cap, sdot_start=V0,
                   sdot_end=V1)
     rate = [jnp.where(v > 0, 1 / m, 1 / margin) for v in (v0, v1)]  # a resting end is slowed as the middle
-    return _averaged(scaled, s_f, N, width, (V0, V1), (rate[0], rate[1], margin))
+    c, h = _averaged(scaled, s_f, N, width, (V0, V1), (rate[0], rate[1], margin))
+    if problem.accels is not None:
+        t = jnp.arange(2, N - 1, dtype=h.dtype) * h
+        a0, a1 = (jnp.asarray(x, dtype) for x in problem.accels)
+        c = c + _bump(t, a0, taus[0], h) + _bump(N * h - t, a1, taus[1], h)
+    return c, h
 
 
 def _start(problem: rows_.Problem, active, N: int, n_topp: int, margin: float = 1.1, moving: bool = False):
@@ -178,7 +217,7 @@ def _start(problem: rows_.Problem, active, N: int, n_topp: int, margin: float = 
     h0 = margin * rows_.required_h(rows_.control_points(c, problem.path.s_f, h, (v0, v1)), problem, active)
     if moving:
         c_m, h_m = _moving_start(problem, active, N, n_topp, margin, solution, width, second, joints)
-        lane = (v0 != 0) | (v1 != 0)
+        lane = rows_.moving(problem)
         c, h0 = jnp.where(lane, c_m, c), jnp.where(lane, h_m, h0)
     return c, h0, (solution.K[0], solution.x[-1])
 
@@ -186,7 +225,7 @@ def _start(problem: rows_.Problem, active, N: int, n_topp: int, margin: float = 
 def jerk_topp(path, lim: Limits, eta=None, joint_path=None, n_intervals: int = 512,
               active: tuple[str, ...] = ("sdot", "sddot", "sdddot", "task_v", "task_a", "joint_v", "joint_a"),
               iterations: int = ITERATIONS, tol: float = 1e-10, n_topp: int | None = None,
-              ends=(0.0, 0.0), moving: bool = True) -> tuple[JerkSolution, tuple]:
+              ends=(0.0, 0.0), moving: bool = True, accels=None) -> tuple[JerkSolution, tuple]:
     """The minimum-time phase under every limit of (24)-(26), the jerk included (module docstring).
 
     Parameters
@@ -201,7 +240,9 @@ def jerk_topp(path, lim: Limits, eta=None, joint_path=None, n_intervals: int = 5
         ``1e3 tol`` (``1e2 tol`` with moving ends), the dual residual at
         :data:`~gdmp_jax.min_time._interior.DUAL_TOL`.
     n_topp : intervals of the second-order start (default 2 N).
-    ends : ``(v0, v1)``, ``sdot`` at both ends (``sddot`` is 0 there); default rest.
+    ends : ``(v0, v1)``, ``sdot`` at both ends; default rest.
+    accels : ``(a0, a1)``, ``sddot`` at both ends, or None (0 there, and out of the graph: the
+        solver of before end accelerations, bit for bit); needs ``moving``.
     moving : (static) whether ``ends`` may be other than rest: the problems with a moving end
         then take their own start, nested jerk rows and refined Newton steps (the rest problems
         take those of ``moving=False``, equal to rounding: XLA fuses the larger graph
@@ -218,14 +259,16 @@ def jerk_topp(path, lim: Limits, eta=None, joint_path=None, n_intervals: int = 5
     eta = jnp.ones(path.weights.shape[-1], dtype) if eta is None else jnp.asarray(eta, dtype)
     N = int(n_intervals)
     ends = tuple(jnp.asarray(v, dtype) for v in ends)
-    problem = rows_.Problem(path=path, eta=eta, joint_path=joint_path, lim=lim, ends=ends)
+    accels = None if accels is None else tuple(jnp.asarray(a, dtype) for a in accels)
+    problem = rows_.Problem(path=path, eta=eta, joint_path=joint_path, lim=lim, ends=ends, accels=accels)
     held = jax.lax.stop_gradient(problem)
     c0, h0, reach = _start(held, active, N, 2 * N if n_topp is None else int(n_topp), moving=moving)
     state = interior_point(held, active, c0, h0, iterations, tol, refine=moving)
-    c_held = rows_.control_points(state.c, held.path.s_f, state.h, held.ends)
+    c_held = rows_.control_points(state.c, held.path.s_f, state.h, held.ends, held.accels)
     h = rows_.required_h(c_held, held, active, moving)
     # the envelope theorem: dT_f / dtheta = N h0 sum_i lambda_i dg_i / dtheta (objective h / h0)
-    g, _ = rows_.rows(rows_.control_points(state.c, path.s_f, state.h, ends), state.h, problem, active, moving)
+    g, _ = rows_.rows(rows_.control_points(state.c, path.s_f, state.h, ends, accels), state.h, problem, active,
+                      moving)
     change = sum(jnp.sum(l_ * (x - jax.lax.stop_gradient(x))) for l_, x in zip(state.lam, g))
     return JerkSolution(c=c_held, h=h, T_f=N * (h + h0 * change), iterations=state.it, converged=state.done,
                         gap=state.gap), reach
@@ -249,31 +292,38 @@ def check_intervals(n_intervals) -> None:
 
 
 @functools.partial(programs.jit, static_argnames=("batch_shape", "shared", "active", "n_intervals", "moving"))
-def _solve(path, eta, joint_path, lim, ends, batch_shape, shared, active, n_intervals, moving=True):
+def _solve(path, eta, joint_path, lim, ends, batch_shape, shared, active, n_intervals, moving=True, accels=None):
     """:func:`jerk_topp` over the broadcast batch (one ``vmap``), sampled at the knots, with its
-    ``converged`` flags and, for the boundary checks, ``(K_0, x_N)`` and the end rows' largest speeds."""
+    ``converged`` flags and, for the boundary checks, ``(K_0, x_N)`` and the end rows' largest
+    speeds (with ``accels``: :func:`~gdmp_jax.min_time._jerk_rows.end_states` instead)."""
     lim, eta = broadcast_problem(path, lim, eta, joint_path, batch_shape)
     ends = tuple(jnp.broadcast_to(x, batch_shape) for x in ends)
+    accels = None if accels is None else tuple(jnp.broadcast_to(x, batch_shape) for x in accels)
 
-    def single(path_, eta_, joint_path_, lim_, ends_):
-        solution, reach = jerk_topp(path_, lim_, eta_, joint_path_, n_intervals, active, ends=ends_, moving=moving)
-        t, s, sdot, sddot, sdddot = sample_knots(solution, (ends_[0] != 0) | (ends_[1] != 0) if moving else False)
+    def single(path_, eta_, joint_path_, lim_, ends_, accels_):
+        solution, reach = jerk_topp(path_, lim_, eta_, joint_path_, n_intervals, active, ends=ends_, moving=moving,
+                                    accels=accels_)
+        problem = rows_.Problem(path=path_, eta=eta_, joint_path=joint_path_, lim=lim_, ends=ends_, accels=accels_)
+        t, s, sdot, sddot, sdddot = sample_knots(solution, rows_.moving(problem) if moving else False)
         ratios = derivative_ratios(s, sdot, sddot, sdddot, path_, lim_, eta_, joint_path_)
-        caps = rows_.end_speeds(rows_.Problem(path=path_, eta=eta_, joint_path=joint_path_, lim=lim_), active)
+        if accels_ is None:
+            caps = rows_.end_speeds(problem, active)
+        else:
+            caps = rows_.end_states(problem, active, accels_)
         return MinTimePhase(t=t, s=s, sdot=sdot, sddot=sddot, sdddot=sdddot, T_f=solution.T_f, ratios=ratios,
                             max_ratio=jnp.max(ratios)), solution.converged, reach, caps
 
     fn = single
     for _ in range(len(batch_shape)):
-        fn = jax.vmap(fn, in_axes=tuple(None if sh else 0 for sh in shared) + (0,))
-    return fn(path, eta, joint_path, lim, ends)
+        fn = jax.vmap(fn, in_axes=tuple(None if sh else 0 for sh in shared) + (0, 0))
+    return fn(path, eta, joint_path, lim, ends, accels)
 
 
 def check_end_speeds(boundary: Boundary, caps) -> None:
     """``ValueError`` naming the largest feasible value where a boundary speed breaks a limit at
     its end with ``sddot = 0`` there; ``caps`` (..., 2) of :func:`~gdmp_jax.min_time._jerk_rows.end_speeds`."""
     caps = np.asarray(caps, float)
-    for index, name in enumerate(Boundary._fields):
+    for index, name in enumerate(Boundary._fields[:2]):
         value = np.broadcast_to(np.asarray(boundary[index], float), caps.shape[:-1])
         bad = value > caps[..., index] * (1 + 1e-9)
         if np.any(bad):
@@ -281,6 +331,69 @@ def check_end_speeds(boundary: Boundary, caps) -> None:
             lane = f" (problem {k})" if bad.ndim else ""
             raise ValueError(f"boundary {name}={value[k]:.6g} is infeasible{lane}: with sddot = 0 at the end it breaks "
                              f"a limit there; the largest feasible {name} is {caps[k + (index,)]:.6g}")
+
+
+def check_end_states(boundary: Boundary, states) -> None:
+    """``ValueError`` where a boundary state ``(sdot, sddot)`` at an end breaks a limit there (the
+    rows at knots 0 and N do not depend on ``h``), naming the offending quantity and its largest
+    (or smallest) feasible value at the other one; ``states`` (..., 2, 7) of
+    :func:`~gdmp_jax.min_time._jerk_rows.end_states`. A zero end speed takes no acceleration
+    that would move the phase backwards (``sddot_start < 0``, ``sddot_end > 0``: ``sdot >= 0``),
+    and with a jerk limit the speed must stay in ``[0, sdot_max]`` while the acceleration ramps
+    to 0 (``sdot_start + sddot_start^2 / (2 sdddot_max) <= sdot_max`` for ``sddot_start > 0``,
+    ``>= 0`` for a negative one; at the end the same backwards in time)."""
+    states = np.asarray(states, float)
+    for index in range(2):
+        _check_end(index, boundary, states[..., index, :])
+
+
+def _check_end(index: int, boundary: Boundary, state) -> None:
+    """:func:`check_end_states` at the start (``index`` 0) or the end (1); ``state`` (..., 7)."""
+    where = ("start", "end")[index]
+    shape = state.shape[:-1]
+    v = np.broadcast_to(np.asarray(boundary[index], float), shape)
+    a_in = boundary[2 + index]
+    a = np.broadcast_to(np.asarray(0.0 if a_in is None else a_in, float), shape)
+    v_cap, a_lo, a_hi, w_lo, w_hi, r_lo, r_hi = np.moveaxis(state, -1, 0)
+    sp, ac = f"sdot_{where}", f"sddot_{where}"
+    tol = 1e-9
+    backwards = (v == 0) & ((a < 0) if index == 0 else (a > 0))
+    fast = v > v_cap * (1 + tol)
+    empty = a_lo > a_hi
+    slack = tol * np.maximum(np.maximum(np.abs(a_lo), np.abs(a_hi)), 1.0)
+    high, low = ~empty & (a > a_hi + slack), ~empty & (a < a_lo - slack)
+    r_slack = tol * np.maximum(np.maximum(np.abs(np.where(np.isfinite(r_lo), r_lo, 0.0)),
+                                          np.abs(np.where(np.isfinite(r_hi), r_hi, 0.0))), 1.0)
+    ramp_high, ramp_low = a > r_hi + r_slack, a < r_lo - r_slack
+    ramp = ("it would take the speed above sdot_max while the acceleration ramps to 0 at sdddot_max",
+            "it would take the speed below 0 while the acceleration ramps to 0 at sdddot_max")
+    checks = (
+        (backwards, lambda k: f"boundary {ac}={a[k]:.6g} is infeasible{_lane(k)}: with {sp} = 0 it would move the "
+                              f"phase backwards (sdot >= 0); the {'smallest' if index == 0 else 'largest'} feasible "
+                              f"{ac} is 0"),
+        (fast, lambda k: f"boundary {sp}={v[k]:.6g} is infeasible{_lane(k)}: it breaks a speed limit at the {where}; "
+                         f"the largest feasible {sp} is {v_cap[k]:.6g}"),
+        (empty, lambda k: f"boundary {sp}={v[k]:.6g} is infeasible{_lane(k)}: no acceleration meets the limits at the "
+                          f"{where} at that speed; " + (
+                              f"with {ac}={a[k]:.6g} the largest feasible {sp} is {np.sqrt(max(w_hi[k], 0.0)):.6g}"
+                              if w_lo[k] <= w_hi[k] else f"{ac}={a[k]:.6g} breaks a limit there at any speed")),
+        (high, lambda k: f"boundary {ac}={a[k]:.6g} is infeasible{_lane(k)}: with {sp}={v[k]:.6g} it breaks a limit "
+                         f"at the {where}; the largest feasible {ac} is {a_hi[k]:.6g}"),
+        (low, lambda k: f"boundary {ac}={a[k]:.6g} is infeasible{_lane(k)}: with {sp}={v[k]:.6g} it breaks a limit "
+                        f"at the {where}; the smallest feasible {ac} is {a_lo[k]:.6g}"),
+        (ramp_high, lambda k: f"boundary {ac}={a[k]:.6g} is infeasible{_lane(k)}: with {sp}={v[k]:.6g} "
+                              f"{ramp[index]}; the largest feasible {ac} is {r_hi[k]:.6g}"),
+        (ramp_low, lambda k: f"boundary {ac}={a[k]:.6g} is infeasible{_lane(k)}: with {sp}={v[k]:.6g} "
+                             f"{ramp[1 - index]}; the smallest feasible {ac} is {r_lo[k]:.6g}"))
+    for bad, message in checks:
+        if np.any(bad):
+            k = np.unravel_index(np.argmax(bad), bad.shape)
+            raise ValueError(message(k))
+
+
+def _lane(k) -> str:
+    """`` (problem k)`` for a batch index ``k``, or nothing for one problem."""
+    return f" (problem {k})" if len(k) else ""
 
 
 def solve(path, eta, joint_path, lim: Limits, batch_shape: tuple, shared: tuple, active: tuple, n_intervals: int,
@@ -295,17 +408,30 @@ def solve(path, eta, joint_path, lim: Limits, batch_shape: tuple, shared: tuple,
     Raises
     ------
     ValueError
-        Infeasible boundary speeds.
+        Infeasible boundary speeds or accelerations (:func:`check_end_states`).
     """
-    ends = tuple(jnp.asarray(x, path.weights.dtype) for x in boundary)  # arrays: one compilation for any values
+    boundary = Boundary(*boundary)
+    dtype = path.weights.dtype
+    ends = tuple(jnp.asarray(x, dtype) for x in boundary[:2])  # arrays: one compilation for any values
+    given = [x for x in boundary[2:] if x is not None]
+    on_host = _validation.is_concrete(boundary)
+    # end accelerations enter the graph only where some are given and (on the host) nonzero: zero
+    # ones compile the solver of before them, bit for bit
+    accels = None
+    if given and (not on_host or any(bool(np.any(np.asarray(x) != 0)) for x in given)):
+        accels = tuple(jnp.asarray(0.0 if x is None else x, dtype) for x in boundary[2:])
     # rest at both ends (known on the host) compiles the rest-only solver, without the moving ends' parts
-    moving = not _validation.is_concrete(boundary) or any(bool(np.any(np.asarray(x) != 0)) for x in boundary)
+    moving = (not on_host or accels is not None or any(bool(np.any(np.asarray(x) != 0)) for x in boundary[:2]))
     out, converged, reach, caps = _solve(path, eta, joint_path, lim, ends, batch_shape=batch_shape, shared=shared,
-                                         active=active, n_intervals=n_intervals, moving=moving)
+                                         active=active, n_intervals=n_intervals, moving=moving, accels=accels)
     if concrete:
         converged, reach, caps = jax.device_get((converged, reach, caps))
-        check_boundary_states(boundary, *reach)
-        check_end_speeds(boundary, caps)
+        if accels is None:
+            check_boundary_states(boundary[:2], *reach)
+            check_end_speeds(boundary[:2], caps)
+        else:
+            check_end_states(boundary, caps)  # first: the reachability below assumes feasible end states
+            check_boundary_states(boundary[:2], *reach)
         converged = np.asarray(converged)
         if not np.all(converged):
             warnings.warn(f"the jerk-limited solver stopped at {ITERATIONS} iterations before converging on "

@@ -49,12 +49,16 @@ class Limits(NamedTuple):
 class Boundary(NamedTuple):
     """The phase velocity at the ends, ``sdot(0)`` and ``sdot(T_f)`` (default rest), so that the
     phases of consecutive path segments join without stopping; scalars or arrays that broadcast
-    to the batch. The exact method, and the jerk method with ``sddot = 0`` at the ends (the
-    gradient solver's phase starts and ends at rest).
+    to the batch. The exact method, and the jerk method (the gradient solver's phase starts and
+    ends at rest). With a jerk limit the phase's acceleration is continuous, so the jerk method
+    also takes ``sddot(0)`` and ``sddot(T_f)``: ``sddot_start``, ``sddot_end`` (None, the
+    default, is 0; any sign); the exact and the gradient methods refuse nonzero ones.
     """
 
     sdot_start: float = 0.0
     sdot_end: float = 0.0
+    sddot_start: float | None = None
+    sddot_end: float | None = None
 
 
 def _as_limit(name: str, value) -> np.ndarray:
@@ -119,9 +123,21 @@ def check_problem(path, lim: Limits, joint_path, degree: int | None, concrete: b
 
 
 def check_boundary(boundary: Boundary) -> Boundary:
-    """``boundary`` as float64 arrays; ``ValueError`` naming a field that is negative or not finite."""
+    """``boundary`` as float64 arrays; ``ValueError`` naming a speed that is negative or not
+    finite, or an acceleration (``sddot_start``, ``sddot_end``: None stays None) that is not finite."""
     values = {}
     for name, value in zip(Boundary._fields, boundary):
+        if name.startswith("sddot"):
+            if value is None:
+                values[name] = None
+                continue
+            if _validation.not_a_number(value):
+                raise ValueError(f"boundary {name} must be a finite real number, got {value!r}")
+            arr = np.asarray(value, dtype=float)
+            if not np.all(np.isfinite(arr)):
+                raise ValueError(f"boundary {name} must be finite, got {arr.ravel()[np.argmax(~np.isfinite(arr))]:g}")
+            values[name] = arr
+            continue
         arr = np.asarray(value, dtype=float)
         if not np.all(np.isfinite(arr)) or np.any(arr < 0):
             raise ValueError(f"boundary {name} must be finite and >= 0, got {arr.ravel()[np.argmax(~(arr >= 0) | ~np.isfinite(arr))]:g}")
