@@ -42,7 +42,7 @@ __all__ = ["jit", "use_directory", "directory", "describe"]
 
 _DIRECTORY: list = [None]  # the folder of :func:`use_directory` (a list: no ``global`` statement)
 _ADDRESS = re.compile(r" at 0x[0-9a-fA-F]+")
-_DEPTH = 12  # how deep :func:`describe` follows closures and attributes
+_DEPTH = 32  # how deep :func:`describe` follows closures and attributes
 _PACKAGE = os.path.dirname(os.path.abspath(__file__))
 _PROGRAMS: dict = {}  # key -> (Exported, output tree) loaded or exported in this process
 

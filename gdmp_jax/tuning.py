@@ -123,27 +123,31 @@ def minimise_log(objective: Callable, start, steps: int = 60, learning_rate: flo
     -------
     theta_best : (k,) array; history : (steps + 1, k + 1) rows of (exp(theta), J).
     """
-    value_and_grad = programs.jit(jax.value_and_grad(objective))  # stored, where an entry point keeps programs
     theta = jnp.log(jnp.asarray(start, dtype=float))
     low, high = (-jnp.inf, jnp.inf) if bounds is None else jnp.log(jnp.asarray(bounds, dtype=float)).T
     optimiser = optax.adam(optax.cosine_decay_schedule(learning_rate, max(steps, 1), alpha=0.05))
     state = optimiser.init(theta)
+
+    def step(theta, state):  # J, its gradient and the projected Adam step: one program
+        value, grad = jax.value_and_grad(objective)(theta)
+        updates, new_state = optimiser.update(grad, state)
+        return value, grad, jnp.clip(optax.apply_updates(theta, updates), low, high), new_state
+
+    step = programs.jit(step)  # stored, where an entry point keeps programs
     rows, best = [], (np.inf, theta)
     steps_iter = range(steps + 1)
     if progress:
         from tqdm.auto import tqdm
 
         steps_iter = tqdm(steps_iter, desc="tuning", unit="step")
-    for k in steps_iter:
-        value, grad = value_and_grad(theta)
-        if not (np.isfinite(float(value)) and bool(jnp.all(jnp.isfinite(grad)))):
+    for _ in steps_iter:
+        value, grad, new_theta, state = step(theta, state)
+        if not (np.isfinite(float(value)) and np.all(np.isfinite(np.asarray(grad)))):
             raise ValueError(f"the objective or its gradient is not finite at {np.exp(np.asarray(theta)).tolist()}")
         rows.append([*np.exp(np.asarray(theta)).tolist(), float(value)])
         if float(value) < best[0]:
             best = (float(value), theta)
-        if k < steps:
-            updates, state = optimiser.update(grad, state)
-            theta = jnp.clip(optax.apply_updates(theta, updates), low, high)
+        theta = new_theta  # the last step's update is not taken
     return best[1], np.asarray(rows)
 
 
