@@ -23,6 +23,7 @@ programs that cannot be exported (host callbacks). A file that does not load is 
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import dataclasses
 import functools
@@ -45,6 +46,8 @@ _ADDRESS = re.compile(r" at 0x[0-9a-fA-F]+")
 _DEPTH = 32  # how deep :func:`describe` follows closures and attributes
 _PACKAGE = os.path.dirname(os.path.abspath(__file__))
 _PROGRAMS: dict = {}  # key -> (Exported, output tree) loaded or exported in this process
+_JITTED: collections.OrderedDict = collections.OrderedDict()  # description -> its plain jax.jit (:meth:`jit._plain`)
+_JITTED_KEPT = 64  # the most recent descriptions kept
 
 
 class Uncacheable(Exception):
@@ -69,8 +72,8 @@ def describe(value, depth: int = _DEPTH) -> str:
 
     Scalars and strings by ``repr``; NumPy and concrete JAX arrays by dtype, shape and the
     SHA-256 of their bytes; tuples, lists, dicts, NamedTuples and dataclasses by their items;
-    functions and classes by module and qualified name (functions with their defaults and
-    closure cells); ``functools.partial`` by its parts; other pytrees by structure and leaves;
+    functions and classes by module and qualified name (functions also by their code, their
+    source file outside this package, defaults and closure cells); ``functools.partial`` by its parts; other pytrees by structure and leaves;
     other objects by their type and attributes (``vars``)."""
     if depth < 0:
         raise Uncacheable("nested too deeply")
@@ -189,44 +192,71 @@ class jit:  # noqa: N801  (named as the function it stands in for)
 
     def _wrap(self, fun):
         self._fun = fun
-        self._jitted = jax.jit(fun, static_argnames=self._static)
         self._signature = inspect.signature(fun)
+        self._jitted = self._identity_text = None  # resolved at the first call
         functools.update_wrapper(self, fun)
         return self
+
+    def _identity(self) -> str | None:
+        """:func:`describe` of the function, its static names and ``constants``, once per object
+        (as ``jax.jit`` traces once); None where it cannot be described."""
+        if self._identity_text is None:
+            try:
+                self._identity_text = "\n".join([describe(self._fun), describe(self._static), describe(self._constants)])
+            except Uncacheable:
+                self._identity_text = ""
+        return self._identity_text or None
+
+    def _plain(self):
+        """The plain ``jax.jit``, one per description in the process: a function built anew for
+        each call (a rollout's, of the primitive and the timing law it is given) compiles once for
+        every call that describes it alike, not on every call."""
+        if self._jitted is None:
+            identity = self._identity()
+            self._jitted = _JITTED.get(identity) if identity else None
+            if self._jitted is None:
+                self._jitted = jax.jit(self._fun, static_argnames=self._static)
+                if identity:
+                    _JITTED[identity] = self._jitted
+                    while len(_JITTED) > _JITTED_KEPT:
+                        _JITTED.popitem(last=False)
+        return self._jitted
 
     def __call__(self, *args, **kwargs):
         if not hasattr(self, "_fun"):  # ``@jit(static_argnames=...)``: the decorator's call
             return self._wrap(*args)
         folder = directory()
         if folder is None or jax.device_count() > 1 or jax.process_count() > 1:
-            return self._jitted(*args, **kwargs)
+            return self._plain()(*args, **kwargs)
         bound = self._signature.bind(*args, **kwargs)
         static = {k: v for k, v in bound.arguments.items() if k in self._static}
         dynamic = {k: v for k, v in bound.arguments.items() if k not in self._static}
         leaves, tree = jax.tree_util.tree_flatten(dynamic)
         if any(isinstance(x, jax.core.Tracer) for x in leaves):
-            return self._jitted(*args, **kwargs)
+            return self._plain()(*args, **kwargs)
         try:
             key = self._key(static, leaves, tree)
         except Uncacheable:
-            return self._jitted(*args, **kwargs)
+            return self._plain()(*args, **kwargs)
         program = _PROGRAMS.get(key) or self._load(folder, key)
         if program is None:
             program = self._export(folder, key, static, leaves, tree)
             if program is None:
-                return self._jitted(*args, **kwargs)
+                return self._plain()(*args, **kwargs)
         exported, out_tree = program
         return jax.tree_util.tree_unflatten(out_tree, exported.call(*leaves))
 
     def __getattr__(self, name):  # ``lower``, ``trace``, ``eval_shape``, ... of the plain jit
-        if name.startswith("__") or "_jitted" not in self.__dict__:
+        if name.startswith("__") or "_fun" not in self.__dict__:
             raise AttributeError(name)
-        return getattr(self._jitted, name)
+        return getattr(self._plain(), name)
 
     def _key(self, static: dict, leaves: list, tree) -> str:
+        identity = self._identity()
+        if identity is None:
+            raise Uncacheable("the function or its constants")
         avals = ",".join(str(jax.typeof(x)) for x in leaves)
-        text = "\n".join([_environment(), describe(self._fun), describe(static), describe(self._constants),
-                          _checked(str(tree)), avals])
+        text = "\n".join([_environment(), identity, describe(static), _checked(str(tree)), avals])
         return hashlib.sha256(text.encode()).hexdigest()
 
     def _load(self, folder: str, key: str):

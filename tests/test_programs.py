@@ -4,6 +4,7 @@ trace depends on; anything that cannot be keyed takes the plain ``jax.jit``."""
 
 from __future__ import annotations
 
+import functools
 import os
 import subprocess
 import sys
@@ -95,6 +96,27 @@ def test_a_damaged_file_is_exported_again(folder):
     g, traces = _counted()
     np.testing.assert_array_equal(np.asarray(g(x, 1.0)["power"]), expected)
     assert traces == [1] and stored.read_bytes() != b"not a program"
+
+
+_TRACES: list = []  # a global, not a closure cell: the functions' description stays fixed
+
+
+def body(scale, x):
+    _TRACES.append(1)
+    return x * scale
+
+
+def test_functions_built_anew_per_call_compile_once_in_a_process():
+    """Without a folder, a program rebuilt for every call (a rollout's partial of its primitive and
+    law) traces once for every call that describes it alike, and anew for other constants."""
+    programs.use_directory(None)
+    traces = _TRACES
+    traces.clear()
+    x = np.arange(3.0)
+    outs = [programs.jit(functools.partial(body, np.array(2.0)))(x) for _ in range(3)]
+    assert len(traces) == 1 and all(np.array_equal(np.asarray(o), 2 * x) for o in outs)
+    np.testing.assert_array_equal(np.asarray(programs.jit(functools.partial(body, np.array(3.0)))(x)), 3 * x)
+    assert len(traces) == 2
 
 
 def test_describe_renders_values_not_identities():
