@@ -32,7 +32,9 @@ def circle_segment_fraction(a, b, centre, delta):
     qa = jnp.sum(d * d, axis=-1)
     qb = 2.0 * jnp.sum(d * w, axis=-1)
     qc = jnp.sum(w * w, axis=-1) - delta**2  # <= 0
-    disc = jnp.sqrt(jnp.maximum(qb * qb - 4.0 * qa * qc, 0.0))
+    square = qb * qb - 4.0 * qa * qc
+    positive = square > 0  # sqrt(0) has an infinite derivative: 0 * inf would make a gradient NaN
+    disc = jnp.where(positive, jnp.sqrt(jnp.where(positive, square, 1.0)), 0.0)
     safe_qa = jnp.where(qa > 0, qa, 1.0)
     plus = (-qb + disc) / (2.0 * safe_qa)
     denom = -qb - disc

@@ -47,9 +47,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from gdmp_jax import _chord, _validation, programs
-from gdmp_jax._batch import over_leading
 
-__all__ = ["SpatialSamples", "spatial_sampling", "default_capacity", "bucket", "valid_mask",
+__all__ = ["SpatialSamples", "spatial_sampling", "default_capacity", "capacity_for", "bucket", "valid_mask",
            "OrientationUndersampledWarning", "TURN_WARNING_DEG"]
 
 #: In position-only sampling (``rotation_scale = 0``), the largest turn [deg] of the raw
@@ -123,9 +122,19 @@ def default_capacity(y, delta, position_columns: int | None = None, append_last:
     if rotation_scale > 0:
         length = np.sum(np.sqrt(_pose_steps2(y, p, rotation_scale)), axis=-1)
     else:
-        steps = np.diff(y[..., :p], axis=-2)
-        length = np.sum(np.sqrt(np.einsum("...i,...i->...", steps, steps)), axis=-1)  # 2x np.linalg.norm's speed
-    return bucket(int(np.max(np.floor(length / np.asarray(delta, dtype=float)))) + 2 + int(append_last))
+        length = _polyline_length(y[..., :p])
+    return capacity_for(length, delta, append_last)
+
+
+def _polyline_length(positions) -> np.ndarray:
+    """The length ``(...)`` of polylines ``(..., N, p)`` (host side)."""
+    steps = np.diff(positions, axis=-2)
+    return np.sum(np.sqrt(np.einsum("...i,...i->...", steps, steps)), axis=-1)  # 2x np.linalg.norm's speed
+
+
+def capacity_for(length, delta, append_last: bool = False) -> int:
+    """:func:`default_capacity` of polylines of lengths ``length (...)``."""
+    return bucket(int(np.max(np.floor(np.asarray(length) / np.asarray(delta, dtype=float)))) + 2 + int(append_last))
 
 
 def _position_columns(d: int, position_columns: int | None) -> int:
@@ -148,35 +157,43 @@ def window_size(n_raw: int, capacity: int) -> int:
     return int(2 ** np.clip(np.round(np.log2(max(3.0 * n_raw / capacity, 1.0))), 3, 8))
 
 
-def _sample_indices(positions, delta, capacity: int, window: int = 64, chord: _chord.Chord = _chord.POSITION):
-    """Alg. 1 on the position columns (or the poses, with the pose ``chord``): segment index and
-    fraction of each spatial sample.
+#: Steps of Alg. 1 per chunk of :func:`_sample_indices`: a finished batch stops at the next chunk.
+CHUNK = 16
+
+
+def _sample_indices(positions, delta, capacity: int, window: int = 64, chord: _chord.Chord = _chord.POSITION,
+                    early_exit: bool = False):
+    """Alg. 1 on the position columns (or the poses, with the pose ``chord``) of a batch of
+    demonstrations: segment index and fraction of each spatial sample.
 
     Alg. 1 advances ``i`` while ``||y_{i+1} - y_c|| <= delta`` and places a sample on the
-    first segment where it is exceeded. Instead of one step per raw sample, each step of the
-    ``lax.scan`` tests the next ``window`` raw points against ``y_c`` at once and jumps to the
-    first one farther than ``delta`` (or ``window`` points ahead when there is none, e.g. in a
-    pause). A step either places one sample or advances ``window`` points, so
-    ``capacity - 1 + ceil((N - 1) / window)`` steps always suffice; the carry is only
-    ``(i, y_c, lam_c)`` (``lam_c`` where ``y_c`` lies on segment ``i``, the lower end of the pose
-    chord's bracket) and the samples are compacted from the stacked step outputs afterwards.
+    first segment where it is exceeded. Instead of one step per raw sample, each step tests the
+    next ``window`` raw points against ``y_c`` at once and jumps to the first one farther than
+    ``delta`` (or ``window`` points ahead when there is none, e.g. in a pause). A step either places
+    one sample or advances ``window`` points, so ``capacity - 1 + ceil((N - 1) / window)`` steps
+    always suffice; they run in chunks of :data:`CHUNK` steps (a ``lax.scan`` over the batch), the
+    carry is only ``(i, y_c, lam_c)`` (``lam_c`` where ``y_c`` lies on segment ``i``, the lower end
+    of the pose chord's bracket) and the samples are compacted from the steps' outputs afterwards.
+    With ``early_exit`` the chunks stop once every demonstration has reached its last raw point
+    (a ``lax.while_loop``: 290 of the bound's 508 steps on LASA, but no reverse-mode derivative);
+    the steps it skips place no sample, so the result is the same bit for bit.
 
     Parameters
     ----------
-    positions : (N, p) raw positions (or (N, p + 4) poses). delta : scalar.
+    positions : (B, N, p) raw positions (or (B, N, p + 4) poses). delta : (B,).
     chord : :data:`gdmp_jax._chord.POSITION` (eq. 19) or :func:`gdmp_jax._chord.pose_chord`.
 
     Returns
     -------
-    segment : (capacity,) int, the raw segment ``i`` holding sample ``k``.
-    fraction : (capacity,) float, the position ``lam`` along that segment.
-    count : int scalar; overflow : bool scalar.
+    segment : (B, capacity) int, the raw segment ``i`` holding sample ``k``.
+    fraction : (B, capacity) float, the position ``lam`` along that segment.
+    count : (B,) int; overflow : (B,) bool.
     """
-    n = positions.shape[0]
-    padded = jnp.concatenate([positions, jnp.repeat(positions[-1:], window, axis=0)], axis=0)
-    steps = capacity - 1 + -(-(n - 1) // window)
+    n = positions.shape[1]
+    padded = jnp.concatenate([positions, jnp.repeat(positions[:, -1:], window, axis=1)], axis=1)
+    chunks = -(-(capacity - 1 + -(-(n - 1) // window)) // CHUNK)
 
-    def step(carry, _):
+    def step(padded, delta, carry):
         i, current, at = carry
         ahead = jax.lax.dynamic_slice_in_dim(padded, i + 1, window)  # y_{i+1}, ..., y_{i+window}
         far = (chord.distance2(ahead, current) > delta**2) & (i < n - 1)
@@ -191,32 +208,45 @@ def _sample_indices(positions, delta, capacity: int, window: int = 64, chord: _c
 
     # The pose chord's Newton loop compiles 4x slower unrolled, and runs no faster.
     unroll = 4 if chord is _chord.POSITION else 1
-    (i, current, _), (seg, lam, found) = jax.lax.scan(
-        step, (jnp.int32(0), positions[0], jnp.zeros((), positions.dtype)), None, length=steps, unroll=unroll
-    )
-    slot = jnp.where(found, jnp.cumsum(found), capacity)  # sample k = 1, 2, ... or dropped
-    segment = jnp.zeros(capacity, jnp.int32).at[slot].set(seg, mode="drop")
-    fraction = jnp.zeros(capacity, positions.dtype).at[slot].set(lam, mode="drop")
-    total = 1 + jnp.sum(found)
-    remaining = (jnp.arange(n) > i) & (chord.distance2(positions, current) > delta**2)
-    return segment, fraction, jnp.minimum(total, capacity).astype(jnp.int32), (total > capacity) | jnp.any(remaining)
+
+    def run_chunk(padded, delta, carry):
+        return jax.lax.scan(lambda c, _: step(padded, delta, c), carry, None, length=CHUNK, unroll=unroll)
+
+    def body(c, state):
+        carry, outputs = state
+        carry, chunk = jax.vmap(run_chunk)(padded, delta, carry)
+        outputs = [jax.lax.dynamic_update_slice_in_dim(o, x, c * CHUNK, axis=1) for o, x in zip(outputs, chunk)]
+        return carry, outputs
+
+    b = positions.shape[0]
+    carry = (jnp.zeros(b, jnp.int32), positions[:, 0], jnp.zeros(b, positions.dtype))
+    outputs = [jnp.zeros((b, chunks * CHUNK), dtype) for dtype in (jnp.int32, positions.dtype, bool)]
+    if early_exit:
+        _, (carry, outputs) = jax.lax.while_loop(lambda s: (s[0] < chunks) & jnp.any(s[1][0][0] < n - 1),
+                                                 lambda s: (s[0] + 1, body(s[0], s[1])), (0, (carry, outputs)))
+    else:
+        carry, outputs = jax.lax.fori_loop(0, chunks, body, (carry, outputs))
+    (i, current, _), (seg, lam, found) = carry, outputs
+    slot = jnp.where(found, jnp.cumsum(found, axis=1), capacity)  # sample k = 1, 2, ... or dropped
+    rows = jnp.arange(b)[:, None]
+    segment = jnp.zeros((b, capacity), jnp.int32).at[rows, slot].set(seg, mode="drop")
+    fraction = jnp.zeros((b, capacity), positions.dtype).at[rows, slot].set(lam, mode="drop")
+    total = 1 + jnp.sum(found, axis=1)
+    remaining = (jnp.arange(n) > i[:, None]) & (jax.vmap(chord.distance2)(positions, current) > delta[:, None] ** 2)
+    return segment, fraction, jnp.minimum(total, capacity).astype(jnp.int32), (total > capacity) | jnp.any(remaining, axis=1)
 
 
-def _spatial_sampling_single(t, y, delta, capacity, position_columns, quaternion, append_last, rotation_scale=None):
-    # rotation_scale: None for the chord (19), else the pose chord's l (an array: one compilation for every l)
-    p = position_columns
-    pose = rotation_scale is not None
-    chord = _chord.pose_chord(p, rotation_scale) if pose else _chord.POSITION
-    positions = y[:, : p + 4] if pose else y[:, :p]
-    segment, fraction, count, overflow = _sample_indices(positions, delta, capacity, window_size(y.shape[0], capacity),
-                                                         chord=chord)
+def _samples_at(t, y, delta, segment, fraction, count, overflow, chord: _chord.Chord, capacity: int, p: int,
+                quaternion: bool, append_last: bool) -> SpatialSamples:
+    """One demonstration's samples from the segments and fractions of :func:`_sample_indices`
+    (the final raw point appended if asked, the padding repeating the last valid entry)."""
+    positions = y[:, : p + 4] if chord is not _chord.POSITION else y[:, :p]
     s = jnp.arange(capacity, dtype=y.dtype) * delta
 
     if append_last:
         last = jnp.clip(count - 1, 0, capacity - 1)
         a, b = positions[segment[last]], positions[segment[last] + 1]
-        y_m = chord.point(a, b, fraction[last])
-        gap = jnp.sqrt(chord.distance2(positions[-1], y_m)) if pose else jnp.linalg.norm(positions[-1] - y_m)
+        gap = jnp.sqrt(chord.distance2(positions[-1], chord.point(a, b, fraction[last])))
         add = (gap > 0) & (count < capacity)
         at = jnp.clip(count, 0, capacity - 1)
         segment = jnp.where(add, segment.at[at].set(y.shape[0] - 2), segment)
@@ -241,14 +271,21 @@ def _spatial_sampling_single(t, y, delta, capacity, position_columns, quaternion
     return SpatialSamples(s=s, y=out, t=times, count=count, overflow=overflow)
 
 
-@functools.partial(programs.jit, static_argnames=("capacity", "p", "quaternion", "append_last", "n_batch"))
+@functools.partial(programs.jit, static_argnames=("capacity", "p", "quaternion", "append_last", "early_exit"))
 def _sampling(t, y, delta, scale, capacity: int, p: int, quaternion: bool, append_last: bool,
-              n_batch: int) -> SpatialSamples:
-    """Alg. 1 over ``n_batch`` leading dimensions as one compiled program: with ``scale`` None the
-    chord (19), else the pose chord of ``l = scale`` (traced: every ``l`` and ``delta`` share it)."""
-    single = lambda t_, y_, d_: _spatial_sampling_single(t_, y_, d_, capacity, p, quaternion,  # noqa: E731
-                                                         append_last, scale)
-    return over_leading(single, n_batch)(t, y, delta)
+              early_exit: bool) -> SpatialSamples:
+    """Alg. 1 over the leading dimensions of ``y (..., N, d)`` as one compiled program: with
+    ``scale`` None the chord (19), else the pose chord of ``l = scale`` (traced: every ``l`` and
+    ``delta`` share it); ``early_exit`` as in :func:`_sample_indices`."""
+    batch, (n, d) = y.shape[:-2], y.shape[-2:]
+    t, y, delta = t.reshape(-1, n), y.reshape(-1, n, d), delta.reshape(-1)
+    chord = _chord.POSITION if scale is None else _chord.pose_chord(p, scale)
+    positions = y[..., :p] if scale is None else y[..., : p + 4]
+    indices = _sample_indices(positions, delta, capacity, window_size(n, capacity), chord, early_exit)
+    single = functools.partial(_samples_at, chord=chord, capacity=capacity, p=p, quaternion=quaternion,
+                               append_last=append_last)
+    samples = jax.vmap(single)(t, y, delta, *indices)
+    return jax.tree_util.tree_map(lambda x: x.reshape(batch + x.shape[1:]), samples)
 
 
 def _pad_raw(t, y):
@@ -338,6 +375,7 @@ def spatial_sampling(
     quaternion: bool = False,
     append_last: bool = False,
     rotation_scale: float = 0.0,
+    early_exit: bool | None = None,
 ) -> SpatialSamples:
     """Spatially sample a demonstration with chord length ``delta`` (Alg. 1, eq. 18-21).
 
@@ -360,6 +398,10 @@ def spatial_sampling(
         ``l >= 0`` [m/rad]: with ``l > 0`` (and ``quaternion``) the chord is ``sqrt(||Delta p||^2 +
         (l theta)^2)`` in pose space (the module docstring). Default 0, the chord (19); then a turn
         of more than :data:`TURN_WARNING_DEG` within one sample warns (:class:`OrientationUndersampledWarning`).
+    early_exit : bool, optional
+        Stop once every demonstration of the batch has reached its last raw point (the same
+        samples, faster, but no reverse-mode derivative). Default: for concrete inputs only, so
+        that ``jax.grad`` through the sampling works.
 
     Returns
     -------
@@ -401,7 +443,8 @@ def spatial_sampling(
         raise ValueError(f"delta must be a scalar or of the batch shape {batch} of y, got shape {delta_shape}")
     delta = jnp.broadcast_to(jnp.asarray(delta, dtype=dtype), batch)
     scale = jnp.asarray(rotation_scale, dtype) if rotation_scale > 0 else None
-    result = _sampling(t, y, delta, scale, capacity, p, quaternion, append_last, len(batch))
+    early_exit = concrete if early_exit is None else bool(early_exit)
+    result = _sampling(t, y, delta, scale, capacity, p, quaternion, append_last, early_exit)
 
     if concrete:
         count = np.asarray(result.count)

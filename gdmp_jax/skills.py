@@ -50,7 +50,7 @@ from gdmp_jax import _validation, programs
 from gdmp_jax._batch import over_leading
 from gdmp_jax.basis import RBFBasis, basis_functions
 from gdmp_jax.path import GeometricPath, fit_path
-from gdmp_jax.sampling import SpatialSamples, default_capacity, spatial_sampling
+from gdmp_jax.sampling import SpatialSamples, _sampling, capacity_for
 
 __all__ = ["DemoFits", "WeightGaussian", "pad_demonstrations", "fit_demonstrations", "aligned_mean",
            "weight_gaussian", "path_moments", "condition", "sample_weights", "arc_length", "path_from_weights",
@@ -160,30 +160,54 @@ def _fit_aligned(samples: SpatialSamples, n_basis: int):
     return sigma, paths.weights, basis, lengths
 
 
-@functools.partial(programs.jit, static_argnames=("n_basis", "capacity", "append_last"))
-def _fit_batch(t, y, delta, n_basis: int, capacity: int, append_last: bool) -> DemoFits:
-    samples = spatial_sampling(t, y, delta, capacity=capacity, append_last=append_last)
+@functools.partial(programs.jit, static_argnames="n_basis")
+def _fit_samples(samples: SpatialSamples, n_basis: int) -> DemoFits:
+    """The fit in sigma of spatial samples ``(..., N, capacity)``: a program of its own, as XLA:CPU
+    runs the sampling and this fit as one program at half their speed as two (21.9 ms against 11.8
+    ms for LASA's 210 demonstrations)."""
     fit = over_leading(lambda s: _fit_aligned(s, n_basis), jnp.ndim(samples.count) - 1)
     return DemoFits(samples, *fit(samples))
 
 
-def _check_inputs(t, y, delta, names) -> None:
-    """Host-side checks of stacked demonstrations (each named): times increase, positions move."""
-    t = _validation.as_finite("t", t, min_ndim=2)
-    y = _validation.as_finite("y", y, min_ndim=3)
+@functools.partial(programs.jit, static_argnames="p")
+def _summary(t, y, p: int):
+    """Per demonstration of ``t (..., L)``, ``y (..., L, d)``: finite, times strictly increasing, and
+    the length of the polyline of the ``p`` position columns (one program: 0.3 ms for LASA's 210
+    demonstrations, against 3 ms for the same reductions in NumPy)."""
+    finite = jnp.all(jnp.isfinite(t), axis=-1) & jnp.all(jnp.isfinite(y), axis=(-2, -1))
+    increasing = jnp.all(jnp.diff(t, axis=-1) > 0, axis=-1)
+    steps = jnp.diff(y[..., :p], axis=-2)
+    return finite, increasing, jnp.sum(jnp.sqrt(jnp.sum(steps * steps, axis=-1)), axis=-1)
+
+
+def _as_float(t, y) -> tuple[jax.Array, jax.Array]:
+    """``t`` and ``y`` as JAX arrays of ``y``'s floating dtype (or the default float)."""
+    y = jnp.asarray(y)
+    y = y if jnp.issubdtype(y.dtype, jnp.floating) else y.astype(float)
+    return jnp.asarray(t, y.dtype), y
+
+
+def _check_inputs(t, y, delta, names) -> tuple[jax.Array, jax.Array, np.ndarray]:
+    """Checks of stacked demonstrations (each named): finite, times increasing, positions moving;
+    ``t`` and ``y`` as float arrays on the device and the lengths ``(...)`` of the position polylines."""
+    for name, value, ndim in (("t", t, 2), ("y", y, 3)):
+        if _validation.not_a_number(value) or np.ndim(value) < ndim:
+            _validation.as_finite(name, value, min_ndim=ndim)  # raises, naming the argument
+    t, y = _as_float(t, y)
     if y.shape[:-1] != t.shape:
         raise ValueError(f"y must have shape (..., N, L, d) matching t of shape {t.shape}, got {y.shape}")
     _validation.positive("delta", delta)
-    p = min(y.shape[-1], 3)
-    flat_t, flat_y = t.reshape(-1, t.shape[-1]), y.reshape(-1, *y.shape[-2:])
-    decreasing = np.any(np.diff(flat_t, axis=-1) <= 0, axis=-1)  # every demonstration at once
-    still = ~np.any(np.diff(flat_y[..., :p], axis=-2) != 0, axis=(-2, -1))
-    bad = np.flatnonzero(decreasing | still)
+    finite, increasing, lengths = (np.asarray(x).reshape(-1) for x in _summary(t, y, min(y.shape[-1], 3)))
+    if not np.all(finite):
+        for name, value in (("t", t), ("y", y)):
+            _validation.as_finite(name, value)  # the first non-finite value, by index
+    bad = np.flatnonzero(~increasing | (lengths == 0))
     if bad.size:
         k = bad[0]
-        name = _names(names, flat_t.shape[0])[k]
-        raise ValueError(f"{name}: t must be strictly increasing" if decreasing[k] else
+        name = _names(names, lengths.shape[0])[k]
+        raise ValueError(f"{name}: t must be strictly increasing" if not increasing[k] else
                          f"{name} has no motion: every position sample is identical")
+    return t, y, lengths.reshape(y.shape[:-2])
 
 
 def _check_fits(fits: DemoFits, n_basis: int, names) -> None:
@@ -221,13 +245,18 @@ def fit_demonstrations(t, y, delta, *, n_basis: int = 22, capacity: int | None =
     """
     concrete = _validation.is_concrete(t, y, delta)
     if concrete:
-        _check_inputs(t, y, delta, names)
+        t, y, lengths = _check_inputs(t, y, delta, names)
         if capacity is None:
-            capacity = default_capacity(y, delta, append_last=append_last)
+            capacity = capacity_for(lengths, delta, append_last)
     elif capacity is None:
         raise ValueError("capacity must be given when fit_demonstrations is traced (jit/vmap/grad)")
-    t, y, delta = jnp.asarray(t), jnp.asarray(y), jnp.asarray(delta)
-    fits = _fit_batch(t, y, delta, int(n_basis), int(capacity), bool(append_last))
+    else:
+        t, y = _as_float(t, y)
+    delta = jnp.broadcast_to(jnp.asarray(delta, y.dtype), y.shape[:-2])
+    # The sampling's program, not spatial_sampling: the checks above are these (by name), and
+    # spatial_sampling's own would double the host time of the call (4 ms of 17 on LASA).
+    samples = _sampling(t, y, delta, None, int(capacity), min(y.shape[-1], 3), False, bool(append_last), concrete)
+    fits = _fit_samples(samples, int(n_basis))
     if concrete:
         _check_fits(fits, int(n_basis), names)
     return fits

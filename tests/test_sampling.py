@@ -79,19 +79,38 @@ def test_agrees_with_numpy_reference(seed, delta):
 @settings(max_examples=15, deadline=None)
 @given(seed=st.integers(0, 2**31 - 1), pause=st.integers(0, 400))
 def test_every_window_gives_the_same_samples(seed, pause):
-    """The window of Alg. 1's steps (``window_size``: 8 to 256) is speed only: with pauses longer
-    than any window and walks whose points nearly all become samples, every window gives the
-    samples of every other, bit for bit."""
+    """The window of Alg. 1's steps (``window_size``: 8 to 256) and the early exit are speed only:
+    with pauses longer than any window and walks whose points nearly all become samples, every
+    window, with and without the early exit, gives the samples of every other, bit for bit."""
+    from gdmp_jax._chord import POSITION
     from gdmp_jax.sampling import _sample_indices, window_size
 
     t, y = random_walk(np.random.default_rng(seed), 300, step=3e-3)
     y = np.concatenate([y[:150], np.repeat(y[150:151], pause, axis=0), y[150:]])
-    positions, capacity = jnp.asarray(y), 400
-    runs = [jax.jit(_sample_indices, static_argnums=(2, 3))(positions, 0.004, capacity, w) for w in (1, 8, 64, 256)]
+    positions, capacity, delta = jnp.asarray(y)[None], 400, jnp.array([0.004])
+    runs = [jax.jit(_sample_indices, static_argnums=(2, 3, 4, 5))(positions, delta, capacity, w, POSITION, early)
+            for w in (1, 8, 64, 256) for early in (False, True)]
     for run in runs[1:]:
         for a, b in zip(runs[0], run):
             np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     assert window_size(13_001, 128) == 256 and window_size(1_000, 384) == 8 and window_size(10, 1000) == 8
+
+
+def test_reverse_mode_gradient_of_the_samples_matches_finite_differences():
+    """Under ``jax.grad`` the inputs are traced, so the sampling runs its fixed number of steps
+    (no early exit, which has no reverse-mode derivative); the samples move with the raw points
+    (eq. 19-20), by central differences to 1e-6 relative (step 1e-7 m, well inside any chord)."""
+    t, y = random_walk(np.random.default_rng(5), 200, step=3e-3)
+    direction = np.random.default_rng(6).normal(size=y.shape)
+
+    def loss(eps):
+        samples = spatial_sampling(t, jnp.asarray(y) + eps * direction, DELTA, capacity=256)
+        return jnp.sum(jnp.where(valid_mask(samples)[:, None], samples.y, 0.0) ** 2) + jnp.sum(samples.t)
+
+    grad = float(jax.grad(loss)(0.0))
+    h = 1e-7
+    fd = (float(loss(h)) - float(loss(-h))) / (2 * h)
+    assert np.isfinite(grad) and abs(grad - fd) <= 1e-6 * max(1.0, abs(fd))
 
 
 def test_append_last_matches_reference():
