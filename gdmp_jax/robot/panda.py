@@ -16,12 +16,14 @@ impedance on torque motors, as the real arm.
 
 from __future__ import annotations
 
+import functools
 import os
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from gdmp_jax import programs
 from gdmp_jax._options import Option
 from gdmp_jax._validation import is_concrete
 
@@ -98,6 +100,25 @@ def _ik_step(q, position, rotation, damping, weight):
     return jnp.clip(q - step, Q_MIN, Q_MAX), jnp.linalg.norm(err)
 
 
+@functools.partial(programs.jit, static_argnames="iterations")
+def _ik_along(positions, rotation, q_start, iterations: int):
+    """:func:`inverse_kinematics` before its check, one compiled program (an eager ``lax.scan``
+    traced its body anew on every call: 0.3 s of ``gdmp demo``)."""
+
+    def solve(q, target):
+        position, orientation = target
+
+        def body(_, state):
+            return _ik_step(state[0], position, orientation, 1e-3, 0.3)
+
+        q, _ = jax.lax.fori_loop(0, iterations, body, (q, jnp.asarray(np.inf)))
+        _, res = _ik_step(q, position, orientation, 1e-3, 0.3)
+        return q, (q, res)
+
+    _, (q, residual) = jax.lax.scan(solve, q_start, (positions, rotation))
+    return q, residual
+
+
 def inverse_kinematics(positions, q_start=HOME, rotation=DOWN, iterations: int = 100, tol: float = 1e-6):
     """Damped least-squares IK along a sequence of TCP positions, warm-started sample to sample.
 
@@ -120,18 +141,7 @@ def inverse_kinematics(positions, q_start=HOME, rotation=DOWN, iterations: int =
     """
     positions = jnp.asarray(positions, dtype=float)
     rotation = jnp.broadcast_to(jnp.asarray(rotation, dtype=float), (positions.shape[0], 3, 3))
-
-    def solve(q, target):
-        position, orientation = target
-
-        def body(_, state):
-            return _ik_step(state[0], position, orientation, 1e-3, 0.3)
-
-        q, _ = jax.lax.fori_loop(0, iterations, body, (q, jnp.asarray(np.inf)))
-        _, res = _ik_step(q, position, orientation, 1e-3, 0.3)
-        return q, (q, res)
-
-    _, (q, residual) = jax.lax.scan(solve, jnp.asarray(q_start, dtype=float), (positions, rotation))
+    q, residual = _ik_along(positions, rotation, jnp.asarray(q_start, dtype=float), int(iterations))
     if is_concrete(positions):
         bad = np.flatnonzero(np.asarray(residual) > tol)
         if bad.size:
