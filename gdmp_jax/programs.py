@@ -101,6 +101,8 @@ def describe(value, depth: int = _DEPTH) -> str:
         return f"module:{value.__name__}:{_source(getattr(value, '__file__', None) or '')}"
     if type(value).__module__ == "typing":  # an annotation, e.g. Union[...]
         return f"typing:{value!r}"
+    if type(value) is object:  # a sentinel (jax.vmap's function closes over one): no state but its type
+        return "object"
     if isinstance(value, np.ufunc):
         return f"ufunc:{value.__name__}"
     if inspect.isclass(value) or inspect.isbuiltin(value) or inspect.ismethoddescriptor(value):

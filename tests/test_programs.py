@@ -130,6 +130,18 @@ def test_describe_renders_values_not_identities():
     assert programs.describe(lambda v: v + 1.0) != programs.describe(lambda v: v + 2.0)
 
 
+def test_a_vmapped_function_is_stored_and_keyed_by_what_it_maps(folder):
+    """``programs.jit(jax.vmap(f))`` (the closed-loop sweep's program) is stored: the function
+    jax.vmap returns closes over a sentinel ``object()``, described by its type; two mapped bodies
+    give two keys. (Unkeyable, every sweep traced its loop anew: 0.57 s of a second gdmp sweep.)"""
+    make = lambda k: jax.vmap(lambda v: v * k)  # noqa: E731
+    assert programs.describe(make(2.0)) == programs.describe(make(2.0)) != programs.describe(make(3.0))
+    x = np.arange(6.0).reshape(3, 2)
+    np.testing.assert_array_equal(np.asarray(programs.jit(make(2.0))(x)), 2 * x)
+    np.testing.assert_array_equal(np.asarray(programs.jit(make(3.0))(x)), 3 * x)
+    assert len(list(folder.glob("*.program"))) == 2
+
+
 def test_the_library_stores_nothing_until_an_entry_point_names_a_folder(tmp_path):
     """Off by default: a library call writes no program, in a fresh interpreter."""
     script = textwrap.dedent(f"""
