@@ -246,7 +246,7 @@ class jit:  # noqa: N801  (named as the function it stands in for)
             if program is None:
                 return self._plain()(*args, **kwargs)
         exported, out_tree = program
-        return jax.tree_util.tree_unflatten(out_tree, exported.call(*leaves))
+        return jax.tree_util.tree_unflatten(out_tree, exported.call(*_committed(leaves)))
 
     def __getattr__(self, name):  # ``lower``, ``trace``, ``eval_shape``, ... of the plain jit
         if name.startswith("__") or "_fun" not in self.__dict__:
@@ -295,6 +295,14 @@ class jit:  # noqa: N801  (named as the function it stands in for)
         _PROGRAMS[key] = (exported, out_trees[-1])
         _store(os.path.join(folder, key + ".program"), blob)
         return _PROGRAMS[key]
+
+
+def _committed(leaves: list) -> list:
+    """The arguments as arrays committed to the one device: JAX compiles a program anew for every
+    mix of committed (computed) and uncommitted (NumPy, Python) arguments, so a rollout for a goal
+    given as a NumPy array compiled again (0.4 s; from the persistent cache, 0.05 s)."""
+    device = jax.local_devices()[0]
+    return [x if isinstance(x, jax.Array) and x.committed else jax.device_put(x, device) for x in leaves]
 
 
 def _store(path: str, blob: bytes) -> None:

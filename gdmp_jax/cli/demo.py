@@ -5,7 +5,9 @@ from __future__ import annotations
 
 import os
 import sys
+import threading
 import time
+from concurrent.futures import Future
 
 import numpy as np
 
@@ -26,22 +28,44 @@ def add_parser(subparsers) -> None:
     p.add_argument("--delta", type=float, default=0.006, help="spatial period Delta [m] (default 0.006)")
 
 
-def _min_time(model, out_dir, figures) -> dict:
-    """The min-time replay (eq. 23-26) under the phase limits and the Panda joint limits."""
-    from gdmp_jax.phase import original_phase
-    from gdmp_jax.plots import plot_constraint_ratios, plot_phase_profiles
+def _plan(model):
+    """The min-time phase (eq. 23-26) under the phase limits and the Panda joint limits, and its replay."""
     from gdmp_jax.primitives.gdmp import rollout, with_joint_path
 
     model = with_joint_path(model)
     result = plan_phase(model, sdot_max=0.5, sddot_max=10.0, sdddot_max=100.0, joint_limits=True, n_cells=512)
+    return result, rollout(model.path, result.phase, model.path.start, model.path.goal)
+
+
+def _min_time(model, planned, out_dir, figures) -> dict:
+    """The figures and numbers of the min-time replay ``planned`` (:func:`_plan`)."""
+    from gdmp_jax.phase import original_phase
+    from gdmp_jax.plots import plot_constraint_ratios, plot_phase_profiles
+
+    result, replay = planned
     original = original_phase(model.samples)
-    replay = rollout(model.path, result.phase, model.path.start, model.path.goal)
     figures.append(plot_phase_profiles({"demonstration": (original.t, original.s), "min-time (24) + (26)": (result.t, result.s)},
                                        os.path.join(out_dir, "min_time_phase.png")))
     figures.append(plot_constraint_ratios(result, os.path.join(out_dir, "min_time_ratios.png")))
     T_demo = float(original.t[-1] - original.t[0])
     return {**plan_json(result), "T_demonstration": T_demo, "reduction": 1 - float(result.T_f) / T_demo,
             "replay_goal_error_m": float(np.linalg.norm(np.asarray(replay.y[-1]) - np.asarray(model.path.goal)))}
+
+
+def _in_background(fn, *args) -> Future:
+    """``fn(*args)`` in a daemon thread (compilation and XLA release the GIL: the two cores
+    compile and run the min-time solver and the rest of the demo side by side); its Future. A
+    daemon, so that Ctrl-C or SIGTERM end the command at once."""
+    future: Future = Future()
+
+    def work():
+        try:
+            future.set_result(fn(*args))
+        except BaseException as exc:  # re-raised by future.result() in the main thread
+            future.set_exception(exc)
+
+    threading.Thread(target=work, daemon=True).start()
+    return future
 
 
 def _comanipulation(path, out_dir, figures) -> dict:
@@ -82,14 +106,16 @@ def run(args) -> dict:
     demo = make_demo(args.kind, seed=args.seed)
     model = fit_model(demo.t, demo.y, args.delta)
     save_model(os.path.join(args.out, "model.npz"), model)
-    coarse = spatial_sampling(demo.t, demo.y, 4 * args.delta)
+    planned = _in_background(_plan, model)
+    # at the capacity of the fine samples (enough for 4 delta): the fine sampling's program, not a second one
+    coarse = spatial_sampling(demo.t, demo.y, 4 * args.delta, capacity=int(model.samples.s.shape[-1]))
     figures = [
         plot_spatial_sampling(demo.t, demo.y, model.samples, model.path, os.path.join(args.out, "spatial_sampling.png"), coarse),
     ]
     adaptation = spatial_adaptation(model)
     figures.append(plot_spatial_adaptation(adaptation, os.path.join(args.out, "spatial_adaptation.png")))
     comanipulation = _comanipulation(model.path, args.out, figures)
-    min_time = _min_time(model, args.out, figures)
+    min_time = _min_time(model, planned.result(), args.out, figures)
     summary = {
         "demo": {"kind": args.kind, "samples": int(demo.t.shape[0]), "duration_s": float(demo.t[-1])},
         "comanipulation": comanipulation,
