@@ -28,7 +28,7 @@ both ways, the larger) and the DTW distance (``tslearn.metrics.dtw``: the square
 squared Euclidean distances along the optimal warping path), both in mm.
 
 Timings: every stage of the benchmark in its second run in the process (after compilation), and,
-best of 20 (and of 5 for the NumPy loop), the sampling and fit of ``ours`` (all shapes in one batched ``fit_demonstrations``
+best of 20 (and of 5 for the NumPy loop, the two interleaved in five rounds), the sampling and fit of ``ours`` (all shapes in one batched ``fit_demonstrations``
 call, the stacking and checks included) against a plain NumPy loop of the same sampling and fit
 (:func:`numpy_sampling_fit`, one demonstration at a time). Writes ``DIR/lasa.json`` and the figure grid ``DIR/lasa.png`` (``DIR`` default ``results/``).
 """
@@ -292,9 +292,12 @@ def benchmark(names=None, out: str = RESULTS, n_components: int = COMPONENTS) ->
     run(data, n_components)  # compilation (JAX, tslearn's numba)
     result = run(data, n_components)
     t, y = stack(data)
-    ours_s = best_time(lambda: jax.block_until_ready(sample_and_fit(t, y, result["delta"])), repeat=20)  # ~20 ms: more repeats against noise
     reference = numpy_sampling_fit(data, result["delta"])
-    numpy_s = best_time(lambda: numpy_sampling_fit(data, result["delta"]), repeat=5)
+    # interleaved, five rounds of ours (best of 4, ~12 ms each) and the loop (once, ~0.6 s): both
+    # sample the same periods of a machine whose speed drifts, the best of each kept
+    rounds = [(best_time(lambda: jax.block_until_ready(sample_and_fit(t, y, result["delta"])), repeat=4),
+               best_time(lambda: numpy_sampling_fit(data, result["delta"]), repeat=1)) for _ in range(5)]
+    ours_s, numpy_s = (min(column) for column in zip(*rounds))
     average, wins = summary(result["shapes"])
     timings = {**result["timings"], "ours_sampling_fit_best_s": ours_s, "numpy_sampling_fit_best_s": numpy_s,
                "speedup_sampling_fit": numpy_s / ours_s}
@@ -337,7 +340,7 @@ def main() -> None:
     print(f"ours below time_gmr on {rows['ours_beats_time_gmr']} of {len(rows['shapes'])} shapes")
     tm = rows["timings"]
     print(", ".join(f"{k} {v:.3f}" for k, v in tm.items()))
-    print(f"sampling+fit (best of 20 and of 5): {tm['ours_sampling_fit_best_s']:.3f} s batched vs {tm['numpy_sampling_fit_best_s']:.3f} s NumPy loop "
+    print(f"sampling+fit (best of 20 and of 5, interleaved): {tm['ours_sampling_fit_best_s']:.3f} s batched vs {tm['numpy_sampling_fit_best_s']:.3f} s NumPy loop "
           f"({tm['speedup_sampling_fit']:.1f}x); whole benchmark after compilation {tm['total_s']:.2f} s")
     print(rows["numpy_agreement"])
 
