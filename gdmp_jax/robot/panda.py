@@ -103,7 +103,7 @@ def _ik_step(q, position, rotation, damping, weight):
 @functools.partial(programs.jit, static_argnames="iterations")
 def _ik_along(positions, rotation, q_start, iterations: int):
     """:func:`inverse_kinematics` before its check, one compiled program (an eager ``lax.scan``
-    traced its body anew on every call: 0.3 s of ``gdmp demo``)."""
+    traced its body anew on every call: 0.6-0.9 s of a second ``gdmp demo``)."""
 
     def solve(q, target):
         position, orientation = target
