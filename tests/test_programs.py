@@ -142,6 +142,29 @@ def test_a_vmapped_function_is_stored_and_keyed_by_what_it_maps(folder):
     assert len(list(folder.glob("*.program"))) == 2
 
 
+def test_numpy_and_computed_arguments_share_one_compilation(folder, monkeypatch):
+    """A stored program called with NumPy arrays, computed arrays and mixes of both (JAX arrays
+    committed to the device or not) compiles once: JAX keys its compilations on that difference too, so a rollout toward
+    a goal given as a NumPy array compiled a second time (0.4 s in ``gdmp demo``)."""
+    from jax._src import compiler
+
+    compiled = []
+    original = compiler.compile_or_get_cached
+    monkeypatch.setattr(compiler, "compile_or_get_cached", lambda *a, **k: (compiled.append(1), original(*a, **k))[1])
+    f = programs.jit(lambda x, goal: x * goal)
+    device = jax.local_devices()[0]
+    x, goal = np.arange(3.0), np.full(3, 2.0)
+    first = np.asarray(f(x, goal))  # both NumPy
+    count = len(compiled)
+    committed = jax.device_put(x + 1.0, device)  # as the outputs of stored programs are
+    mixed = np.asarray(f(committed, goal))
+    both = np.asarray(f(committed, jax.device_put(goal, device)))
+    assert len(compiled) == count  # neither call compiled the stored program again
+    np.testing.assert_array_equal(first, 2 * x)
+    np.testing.assert_array_equal(mixed, 2 * (x + 1))
+    np.testing.assert_array_equal(both, 2 * (x + 1))
+
+
 def test_the_library_stores_nothing_until_an_entry_point_names_a_folder(tmp_path):
     """Off by default: a library call writes no program, in a fresh interpreter."""
     script = textwrap.dedent(f"""
