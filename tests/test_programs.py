@@ -134,7 +134,7 @@ def test_a_vmapped_function_is_stored_and_keyed_by_what_it_maps(folder):
     """``programs.jit(jax.vmap(f))`` (the closed-loop sweep's program) is stored: the function
     jax.vmap returns closes over a sentinel ``object()``, described by its type; two mapped bodies
     give two keys. (Unkeyable, every sweep traced its loop anew: 0.57 s of a second gdmp sweep.)"""
-    make = lambda k: jax.vmap(lambda v: v * k)  # noqa: E731
+    make = lambda k: jax.vmap(lambda v: v * k)
     assert programs.describe(make(2.0)) == programs.describe(make(2.0)) != programs.describe(make(3.0))
     x = np.arange(6.0).reshape(3, 2)
     np.testing.assert_array_equal(np.asarray(programs.jit(make(2.0))(x)), 2 * x)

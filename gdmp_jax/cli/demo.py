@@ -61,7 +61,7 @@ def _in_background(fn, *args) -> Future:
     def work():
         try:
             future.set_result(fn(*args))
-        except BaseException as exc:  # re-raised by future.result() in the main thread
+        except BaseException as exc:  # noqa: BLE001  (re-raised by future.result() in the main thread)
             future.set_exception(exc)
 
     threading.Thread(target=work, daemon=True).start()
