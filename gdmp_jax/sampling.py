@@ -222,8 +222,11 @@ def _sample_indices(positions, delta, capacity: int, window: int = 64, chord: _c
     carry = (jnp.zeros(b, jnp.int32), positions[:, 0], jnp.zeros(b, positions.dtype))
     outputs = [jnp.zeros((b, chunks * CHUNK), dtype) for dtype in (jnp.int32, positions.dtype, bool)]
     if early_exit:
-        _, (carry, outputs) = jax.lax.while_loop(lambda s: (s[0] < chunks) & jnp.any(s[1][0][0] < n - 1),
-                                                 lambda s: (s[0] + 1, body(s[0], s[1])), (0, (carry, outputs)))
+        def unfinished(state):  # a chunk left, and a demonstration short of its last raw point
+            c, ((i, _, _), _) = state
+            return (c < chunks) & jnp.any(i < n - 1)
+
+        _, (carry, outputs) = jax.lax.while_loop(unfinished, lambda s: (s[0] + 1, body(*s)), (0, (carry, outputs)))
     else:
         carry, outputs = jax.lax.fori_loop(0, chunks, body, (carry, outputs))
     (i, current, _), (seg, lam, found) = carry, outputs
@@ -236,11 +239,11 @@ def _sample_indices(positions, delta, capacity: int, window: int = 64, chord: _c
     return segment, fraction, jnp.minimum(total, capacity).astype(jnp.int32), (total > capacity) | jnp.any(remaining, axis=1)
 
 
-def _samples_at(t, y, delta, segment, fraction, count, overflow, chord: _chord.Chord, capacity: int, p: int,
-                quaternion: bool, append_last: bool) -> SpatialSamples:
-    """One demonstration's samples from the segments and fractions of :func:`_sample_indices`
-    (the final raw point appended if asked, the padding repeating the last valid entry)."""
-    positions = y[:, : p + 4] if chord is not _chord.POSITION else y[:, :p]
+def _samples_at(t, y, positions, delta, segment, fraction, count, overflow, chord: _chord.Chord, capacity: int,
+                p: int, quaternion: bool, append_last: bool) -> SpatialSamples:
+    """One demonstration's samples from the segments and fractions of :func:`_sample_indices` on
+    its ``positions`` (the chord's columns of ``y``): the final raw point appended if asked, the
+    padding repeating the last valid entry."""
     s = jnp.arange(capacity, dtype=y.dtype) * delta
 
     if append_last:
@@ -284,7 +287,7 @@ def _sampling(t, y, delta, scale, capacity: int, p: int, quaternion: bool, appen
     indices = _sample_indices(positions, delta, capacity, window_size(n, capacity), chord, early_exit)
     single = functools.partial(_samples_at, chord=chord, capacity=capacity, p=p, quaternion=quaternion,
                                append_last=append_last)
-    samples = jax.vmap(single)(t, y, delta, *indices)
+    samples = jax.vmap(single)(t, y, positions, delta, *indices)
     return jax.tree_util.tree_map(lambda x: x.reshape(batch + x.shape[1:]), samples)
 
 

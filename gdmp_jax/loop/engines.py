@@ -84,8 +84,7 @@ def _scan_loops(path: GeometricPath, config: LoopConfig, robot, guide) -> Callab
     key = (id(path), config, id(robot), id(guide))
     entry = _SCANS.get(key)
     if entry is None or entry[0] is not path or entry[1] is not robot or entry[2] is not guide:
-        loops = programs.jit(jax.vmap(lambda p: run(path, p, config, robot=robot, guide=guide)._replace(trajectory=None)),
-                             constants=(path, config, robot, guide))
+        loops = programs.jit(jax.vmap(lambda p: run(path, p, config, robot=robot, guide=guide)._replace(trajectory=None)))
         entry = _SCANS[key] = (path, robot, guide, loops)
         while len(_SCANS) > 16:
             _SCANS.pop(next(iter(_SCANS)))
