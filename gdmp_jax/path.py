@@ -22,7 +22,7 @@ from gdmp_jax._batch import over_leading
 from gdmp_jax.basis import RBFBasis, authors_basis, basis_functions, gaussian_derivatives, quotient_derivatives
 from gdmp_jax.sampling import SpatialSamples, valid_mask
 
-__all__ = ["GeometricPath", "FitQuality", "fit_path", "evaluate", "fit_quality"]
+__all__ = ["GeometricPath", "FitQuality", "fit_path", "evaluate", "curve", "fit_quality"]
 
 
 class GeometricPath(NamedTuple):
@@ -168,6 +168,13 @@ def evaluate(path: GeometricPath, s, order: int = 2, method: str = "closed_form"
         outs = [jax.vmap(f)(flat) for f in derivs]
         return tuple(o.reshape(s.shape + o.shape[-1:]) for o in outs)
     raise ValueError(f"method must be 'closed_form' or 'autodiff', got {method!r}")
+
+
+def curve(path: GeometricPath, points: int = 400) -> tuple[np.ndarray, np.ndarray]:
+    """``(s, y*(s))``, (points,) and (points, d): the path at ``points`` equally spaced phases in
+    [0, s_f], on the host (what a figure draws)."""
+    grid = np.linspace(0.0, float(path.s_f), points)
+    return grid, np.asarray(evaluate(path, grid, order=0)[0])
 
 
 def fit_quality(path: GeometricPath, samples: SpatialSamples) -> FitQuality:

@@ -14,7 +14,7 @@ from matplotlib.figure import Figure
 
 from gdmp_jax._files import atomic_write
 from gdmp_jax.min_time.limits import CONSTRAINTS
-from gdmp_jax.path import evaluate
+from gdmp_jax.path import GeometricPath, curve
 
 __all__ = ["equal_axes_3d", "plot_spatial_sampling", "plot_spatial_adaptation", "plot_maps",
            "plot_loop_traces", "plot_nyquist", "save_figure", "subplots"]
@@ -62,12 +62,12 @@ def plot_spatial_sampling(t, y, samples, path, filename, coarse=None) -> str:
 
     Parameters
     ----------
-    t, y : (N,), (N, 3) raw demonstration. samples : SpatialSamples. path : GeometricPath.
+    t, y : (N,), (N, 3) raw demonstration. samples : SpatialSamples.
+    path : GeometricPath, or its :func:`~gdmp_jax.path.curve` (what a process without JAX draws).
     coarse : optional SpatialSamples at a larger delta, drawn for comparison (Fig. 4b).
     """
     s, ys, ts = _valid(samples)
-    grid = np.linspace(0.0, float(path.s_f), 400)
-    fitted = np.asarray(evaluate(path, grid, order=0)[0])
+    grid, fitted = curve(path) if isinstance(path, GeometricPath) else path
     fig, axes = subplots(2, 2, figsize=(11, 7))
     ax = axes[0, 0]
     for i, name in enumerate("xyz"):

@@ -19,7 +19,7 @@ from gdmp_jax import _validation
 from gdmp_jax.hermite import HermiteTable, hermite_table
 from gdmp_jax.path import GeometricPath, evaluate
 
-__all__ = ["Gains", "default_gains", "scaling", "scaled_path", "scaled_path_table"]
+__all__ = ["Gains", "default_gains", "scaling", "check_scaling", "scaled_path", "scaled_path_table"]
 
 
 class Gains(NamedTuple):
@@ -50,18 +50,25 @@ def scaling(path: GeometricPath, start, goal, tol: float = 1e-9) -> jax.Array:
     eta : (..., d).
     """
     if _validation.is_concrete(path.start, path.goal, start, goal):
-        wanted_np = _validation.as_finite("goal", goal) - _validation.as_finite("start", start)
-        bad = (np.abs(np.asarray(path.goal) - np.asarray(path.start)) <= tol) & (np.abs(wanted_np) > tol)
-        if np.any(bad):
-            index = tuple(np.argwhere(bad)[0])
-            raise ValueError(
-                f"goal - start = {wanted_np[index]:g} on axis {index[-1]}, "
-                f"but the demonstration has g_r = y_r(0) there: the scaling eta (eq. 9) is undefined"
-            )
+        check_scaling(path, start, goal, tol)
     demo = path.goal - path.start
     wanted = jnp.asarray(goal) - jnp.asarray(start)
     degenerate = jnp.abs(demo) <= tol
     return jnp.where(degenerate, 1.0, wanted / jnp.where(degenerate, 1.0, demo))
+
+
+def check_scaling(path: GeometricPath, start, goal, tol: float = 1e-9) -> None:
+    """``ValueError`` where :func:`scaling` is undefined: an axis with ``g_r = y_r(0)`` (within
+    ``tol``) asked to move (``|g - y(0)| > tol``), or a start or goal not finite. On the host;
+    :func:`scaling` runs it for concrete arguments, a program that calls it must run it first."""
+    wanted = _validation.as_finite("goal", goal) - _validation.as_finite("start", start)
+    bad = (np.abs(np.asarray(path.goal) - np.asarray(path.start)) <= tol) & (np.abs(wanted) > tol)
+    if np.any(bad):
+        index = tuple(np.argwhere(bad)[0])
+        raise ValueError(
+            f"goal - start = {wanted[index]:g} on axis {index[-1]}, "
+            f"but the demonstration has g_r = y_r(0) there: the scaling eta (eq. 9) is undefined"
+        )
 
 
 def scaled_path(path: GeometricPath, s, eta, goal, order: int = 2) -> tuple[jax.Array, ...]:

@@ -10,11 +10,12 @@ from typing import NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
+from gdmp_jax import programs
 from gdmp_jax.path import evaluate
 from gdmp_jax.phase import Phase, original_phase
 from gdmp_jax.primitives import Trajectory
 from gdmp_jax.primitives.gdmp import GDMPModel, SphereObstacles, reference, rollout
-from gdmp_jax.scaling import scaling
+from gdmp_jax.scaling import check_scaling, scaling
 
 __all__ = ["Adaptation", "spatial_adaptation", "obstacle_on_path"]
 
@@ -35,9 +36,11 @@ class Adaptation(NamedTuple):
 
 def obstacle_on_path(model: GDMPModel, radius: float = 0.03, fraction: float = 0.5) -> SphereObstacles:
     """A sphere centred 1 cm beside the path at ``s = fraction * s_f`` (so it blocks the path)."""
-    path = model.path
-    s = fraction * path.s_f
-    point, tangent = evaluate(path, s, order=1)
+    return _obstacle_on_path(model.path, radius, fraction)
+
+
+def _obstacle_on_path(path, radius, fraction) -> SphereObstacles:
+    point, tangent = evaluate(path, fraction * path.s_f, order=1)
     side = jnp.cross(tangent, jnp.array([0.0, 0.0, 1.0]))
     side = side / jnp.linalg.norm(side)
     return SphereObstacles(
@@ -49,9 +52,24 @@ def obstacle_on_path(model: GDMPModel, radius: float = 0.03, fraction: float = 0
 
 
 def _deviation(path, phase, traj, start, goal):
-    eta = scaling(path, start, goal)
-    y_ref = reference(path, phase.s, phase.sdot, phase.sddot, eta, goal)[0]
-    return float(jnp.max(jnp.linalg.norm(traj.y - y_ref, axis=-1)))
+    """The largest distance from ``traj`` to the scaled reference of ``(start, goal)`` (eq. 14)."""
+    y_ref = reference(path, phase.s, phase.sdot, phase.sddot, scaling(path, start, goal), goal)[0]
+    return jnp.max(jnp.linalg.norm(traj.y - y_ref, axis=-1))
+
+
+@programs.jit
+def _scenarios(path, phase, start, goal):
+    """The four rollouts of :func:`spatial_adaptation`, the obstacle and the three deviations, as
+    one program (one load from the cache, where separately they were eight and 46 small ones)."""
+    obstacles = _obstacle_on_path(path, 0.03, 0.5)
+    original = rollout(path, phase)
+    new_goal = rollout(path, phase, path.start, goal)
+    new_start = rollout(path, phase, start, path.goal)
+    avoided = rollout(path, phase, obstacles=obstacles)
+    deviations = jnp.stack([_deviation(path, phase, original, path.start, path.goal),
+                            _deviation(path, phase, new_goal, path.start, goal),
+                            _deviation(path, phase, new_start, start, path.goal)])
+    return (original, new_goal, new_start, avoided), obstacles, deviations
 
 
 def spatial_adaptation(
@@ -65,17 +83,16 @@ def spatial_adaptation(
     phase = original_phase(model.samples, dt=dt)
     goal = np.asarray(path.goal) + np.asarray(goal_offset)
     start = np.asarray(path.start) + np.asarray(start_offset)
-    obstacles = obstacle_on_path(model)
-    original = rollout(path, phase)
-    new_goal = rollout(path, phase, path.start, goal)
-    new_start = rollout(path, phase, start, path.goal)
-    avoided = rollout(path, phase, obstacles=obstacles)
+    check_scaling(path, path.start, goal)  # the program's scaling cannot raise: checked here
+    check_scaling(path, start, path.goal)
+    (original, new_goal, new_start, avoided), obstacles, deviations = _scenarios(path, phase, start, goal)
     centre, radius = np.asarray(obstacles.centres[0]), float(obstacles.radii[0])  # host-side metrics: NumPy
     clearance = np.linalg.norm(np.asarray(avoided.y) - centre, axis=-1) - radius
+    deviations = np.asarray(deviations)
     metrics = {
-        "tracking_error_original_m": _deviation(path, phase, original, path.start, path.goal),
-        "tracking_error_new_goal_m": _deviation(path, phase, new_goal, path.start, goal),
-        "tracking_error_new_start_m": _deviation(path, phase, new_start, start, path.goal),
+        "tracking_error_original_m": float(deviations[0]),
+        "tracking_error_new_goal_m": float(deviations[1]),
+        "tracking_error_new_start_m": float(deviations[2]),
         "final_error_new_goal_m": float(np.linalg.norm(np.asarray(new_goal.y)[-1] - goal)),
         "final_error_new_start_m": float(np.linalg.norm(np.asarray(new_start.y)[-1] - np.asarray(path.goal))),
         "obstacle_min_clearance_m": float(np.min(clearance)),

@@ -76,6 +76,14 @@ def test_margin_and_sweep(tmp_path, capsys):
     rows = np.loadtxt(tmp_path / "sweep.csv", delimiter=",", skiprows=1)
     assert rows.shape[0] == 18
     assert (tmp_path / "map_phase_margin.png").read_bytes()[:4] == b"\x89PNG"
+    # a new process draws its maps in a forked worker (cli._figures): the same files, byte for byte
+    env = {k: v for k, v in os.environ.items() if k != "GDMP_NO_CACHE"}
+    forked = tmp_path / "forked"
+    done = subprocess.run([sys.executable, "-m", "gdmp_jax.cli", *args[:-3], "--out", str(forked), "--no-cache"],
+                          env=env, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]
+    for name in ("sweep.csv", "map_cos_theta_rms.png", "map_sdot_rmsd.png", "map_phase_margin.png"):
+        assert (forked / name).read_bytes() == (tmp_path / name).read_bytes(), name
 
 
 def test_sweep_bad_input(tmp_path, capsys):

@@ -139,3 +139,14 @@ def test_gradient_through_rollout_matches_finite_differences(insertion_model):
     h = 1e-6
     fd = jnp.stack([(loss(path.goal + h * e) - loss(path.goal - h * e)) / (2 * h) for e in jnp.eye(3)])
     np.testing.assert_allclose(grad, fd, rtol=1e-6)  # central differences in float64: O(h^2) + rounding
+
+
+def test_the_adaptation_scenarios_check_the_scaling_their_program_cannot(insertion_model):
+    """``spatial_adaptation`` rolls out in one program, where eq. (9)'s check cannot raise: it
+    checks first, so an axis with ``g_r = y_r(0)`` asked to move is still a ``ValueError``."""
+    from gdmp_jax.scenarios import spatial_adaptation
+
+    path = insertion_model.path
+    flat = insertion_model._replace(path=path._replace(goal=path.goal.at[2].set(path.start[2])))
+    with pytest.raises(ValueError, match="g_r = y_r\\(0\\) there"):
+        spatial_adaptation(flat)

@@ -13,6 +13,7 @@ import numpy as np
 
 from gdmp_jax._files import write_json
 from gdmp_jax.cli._common import subcommand
+from gdmp_jax.cli._figures import Figures
 from gdmp_jax.cli.plan import plan_json, plan_phase
 from gdmp_jax.demos import DEMO_KINDS
 
@@ -38,15 +39,15 @@ def _plan(model):
 
 
 def _min_time(model, planned, out_dir, figures) -> dict:
-    """The figures and numbers of the min-time replay ``planned`` (:func:`_plan`)."""
+    """The figures (to ``figures``, a :class:`~gdmp_jax.cli._figures.Figures`) and numbers of the
+    min-time replay ``planned`` (:func:`_plan`)."""
     from gdmp_jax.phase import original_phase
-    from gdmp_jax.plots import plot_constraint_ratios, plot_phase_profiles
 
     result, replay = planned
     original = original_phase(model.samples)
-    figures.append(plot_phase_profiles({"demonstration": (original.t, original.s), "min-time (24) + (26)": (result.t, result.s)},
-                                       os.path.join(out_dir, "min_time_phase.png")))
-    figures.append(plot_constraint_ratios(result, os.path.join(out_dir, "min_time_ratios.png")))
+    figures.draw("plot_phase_profiles", {"demonstration": (original.t, original.s), "min-time (24) + (26)": (result.t, result.s)},
+                 os.path.join(out_dir, "min_time_phase.png"))
+    figures.draw("plot_constraint_ratios", result, os.path.join(out_dir, "min_time_ratios.png"))
     T_demo = float(original.t[-1] - original.t[0])
     return {**plan_json(result), "T_demonstration": T_demo, "reduction": 1 - float(result.T_f) / T_demo,
             "replay_goal_error_m": float(np.linalg.norm(np.asarray(replay.y[-1]) - np.asarray(model.path.goal)))}
@@ -72,7 +73,6 @@ def _comanipulation(path, out_dir, figures) -> dict:
     """A stable and an oscillating co-manipulation loop (delay 20 ms) and a margin map."""
     from gdmp_jax import programs
     from gdmp_jax.loop import LoopConfig, loop_params, simulate
-    from gdmp_jax.plots import plot_loop_traces, plot_maps
     from gdmp_jax.stability import margins
     from gdmp_jax.sweep import margin_map
 
@@ -84,19 +84,24 @@ def _comanipulation(path, out_dir, figures) -> dict:
         traces[label] = out.trajectory
         result[label] = {"phase_margin_deg": float(margins(m, b, 0.02, 500.0, 10.0).phase_margin),
                          "sdot_tail_rms": float(out.sdot_tail_rms), "effort_N": float(out.effort)}
-    figures.append(plot_loop_traces(traces, os.path.join(out_dir, "comanipulation.png")))
+    figures.draw("plot_loop_traces", traces, os.path.join(out_dir, "comanipulation.png"))
     grid = {"m": np.linspace(0.2, 4, 100), "b": np.linspace(1.7, 34, 100), "t0": [0.0, 0.01, 0.02], "k_h": [500.0], "b_h": [10.0]}
     pm = margin_map(grid)
-    figures.append(plot_maps(pm, "phase_margin", os.path.join(out_dir, "phase_margin.png"),
-                             overlay={"values": pm["phase_margin"], "level": 0.0, "label": "PM = 0"}))
+    figures.draw("plot_maps", pm, "phase_margin", os.path.join(out_dir, "phase_margin.png"),
+                 overlay={"values": pm["phase_margin"], "level": 0.0, "label": "PM = 0"})
     return result
 
 
 def run(args) -> dict:
     """Run the demo of ``args.kind`` into ``args.out``; the summary (also ``summary.json`` there)."""
+    with Figures() as figures:  # forked first, before JAX starts: it draws while this process computes
+        return _run(args, figures)
+
+
+def _run(args, figures) -> dict:
     from gdmp_jax.demos import make_demo
     from gdmp_jax.io import save_model
-    from gdmp_jax.plots import plot_spatial_adaptation, plot_spatial_sampling
+    from gdmp_jax.path import curve
     from gdmp_jax.primitives.gdmp import fit_model, quality_summary
     from gdmp_jax.sampling import spatial_sampling
     from gdmp_jax.scenarios import spatial_adaptation
@@ -109,12 +114,11 @@ def run(args) -> dict:
     planned = _in_background(_plan, model)
     # at the capacity of the fine samples (enough for 4 delta): the fine sampling's program, not a second one
     coarse = spatial_sampling(demo.t, demo.y, 4 * args.delta, capacity=int(model.samples.s.shape[-1]))
-    figures = [
-        plot_spatial_sampling(demo.t, demo.y, model.samples, model.path, os.path.join(args.out, "spatial_sampling.png"), coarse),
-    ]
+    figures.draw("plot_spatial_sampling", demo.t, demo.y, model.samples, curve(model.path),
+                 os.path.join(args.out, "spatial_sampling.png"), coarse)
+    comanipulation = _comanipulation(model.path, args.out, figures)  # short to compute: drawn while the next one computes
     adaptation = spatial_adaptation(model)
-    figures.append(plot_spatial_adaptation(adaptation, os.path.join(args.out, "spatial_adaptation.png")))
-    comanipulation = _comanipulation(model.path, args.out, figures)
+    figures.draw("plot_spatial_adaptation", adaptation, os.path.join(args.out, "spatial_adaptation.png"))
     min_time = _min_time(model, planned.result(), args.out, figures)
     summary = {
         "demo": {"kind": args.kind, "samples": int(demo.t.shape[0]), "duration_s": float(demo.t[-1])},
@@ -122,9 +126,9 @@ def run(args) -> dict:
         "fit": {"delta": args.delta, **quality_summary(model.path, model.samples)},
         "min_time": min_time,
         "reproduction": adaptation.metrics,
-        "figures": figures,
+        "figures": figures.files(),
         "wall_time_s": round(time.perf_counter() - start_time, 2),
     }
     write_json(os.path.join(args.out, "summary.json"), summary)
-    print(f"wrote {len(figures)} figures, model.npz and summary.json to {os.path.abspath(args.out)}", file=sys.stderr)
+    print(f"wrote {len(summary['figures'])} figures, model.npz and summary.json to {os.path.abspath(args.out)}", file=sys.stderr)
     return summary

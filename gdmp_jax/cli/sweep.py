@@ -11,6 +11,7 @@ from gdmp_jax import robot as robots
 from gdmp_jax._files import atomic_write
 from gdmp_jax.cli import _distributed
 from gdmp_jax.cli._common import check_stop_at, subcommand, task_path
+from gdmp_jax.cli._figures import Figures
 from gdmp_jax.cli._flags import add_options, chosen_options
 from gdmp_jax.loop import engines
 
@@ -78,24 +79,28 @@ def _robot(args, path):
     return robots.build(args.robot, path, dt=args.dt, **chosen_options(args, _robots(), args.robot, "--robot"))
 
 
-def _write(out_dir: str, result: dict, grid: dict) -> list:
-    """``sweep.csv``, ``sweep.npz`` and the maps of a grid over (m, b) in ``out_dir``; their names."""
-    from gdmp_jax.plots import plot_maps
+def _write(out_dir: str, result: dict, grid: dict, figures) -> list:
+    """``sweep.csv``, ``sweep.npz`` and the maps of a grid over (m, b) in ``out_dir`` (drawn by
+    ``figures``, a :class:`~gdmp_jax.cli._figures.Figures`, while the tables are written); their names."""
     from gdmp_jax.sweep import write_csv
 
+    if len(grid["m"]) > 1 and len(grid["b"]) > 1:
+        for metric in ("cos_theta_rms", "sdot_rmsd", "phase_margin"):
+            figures.draw("plot_maps", result, metric, os.path.join(out_dir, f"map_{metric}.png"))
     files = [write_csv(os.path.join(out_dir, "sweep.csv"), result)]
     with atomic_write(os.path.join(out_dir, "sweep.npz"), "wb") as fh:
         np.savez(fh, **{k: v for k, v in result.items() if k != "axes"},
                  **{f"axis_{k}": np.asarray(v) for k, v in result["axes"].items()})
-    files.append(os.path.join(out_dir, "sweep.npz"))
-    if len(grid["m"]) > 1 and len(grid["b"]) > 1:
-        for metric in ("cos_theta_rms", "sdot_rmsd", "phase_margin"):
-            files.append(plot_maps(result, metric, os.path.join(out_dir, f"map_{metric}.png")))
-    return files
+    return [*files, os.path.join(out_dir, "sweep.npz"), *figures.files()]
 
 
 def run(args) -> dict:
     """Sweep the closed loops of ``args`` into ``args.out``; the summary."""
+    with Figures() as figures:  # forked first, before JAX starts: it imports matplotlib while the loops run
+        return _run(args, figures)
+
+
+def _run(args, figures) -> dict:
     from gdmp_jax.loop import LoopConfig
     from gdmp_jax.sweep import margin_map, sweep_loops
 
@@ -112,7 +117,7 @@ def run(args) -> dict:
         result = sweep_loops(path, grid, config, fixed=dict(speed=args.speed, s_stop=s_stop, tremor=args.tremor),
                              robot=robot, engine=args.engine)
     result.update({k: v for k, v in margin_map(grid).items() if k != "axes"})
-    files = _write(args.out, result, grid) if process == 0 else []  # process 0 writes the files
+    files = _write(args.out, result, grid, figures) if process == 0 else []  # process 0 writes the files
     n = int(np.prod([len(v) for v in grid.values()]))
     if process == 0:
         print(f"wrote {len(files)} files to {os.path.abspath(args.out)}", file=sys.stderr)

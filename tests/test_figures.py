@@ -1,0 +1,69 @@
+"""The command line's figure worker (``gdmp_jax.cli._figures``): a forked process in a fresh
+interpreter, drawing here in a process whose JAX runtime is up (this one)."""
+
+import json
+import subprocess
+import sys
+import textwrap
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from gdmp_jax.cli._figures import Figures, _host
+
+#: Run in a new interpreter, where JAX has not started: the worker is forked there.
+_SCRIPT = textwrap.dedent("""
+    import json, os, sys
+    import numpy as np
+    from gdmp_jax.cli._figures import Figures
+    out = sys.argv[1]
+    grid = {"axes": {"m": [1.0, 2.0], "b": [3.0, 4.0, 5.0]}, "value": np.arange(6.0).reshape(2, 3)}
+    report = {}
+    with Figures() as figures:
+        report["forked"] = figures._process is not None
+        figures.draw("plot_maps", grid, "value", os.path.join(out, "a.png"))
+        figures.draw("plot_phase_profiles", {"x": (np.arange(3.0), np.arange(3.0))}, os.path.join(out, "b.png"))
+        report["files"] = figures.files()
+    report["ended"] = figures._process.exitcode
+    try:
+        with Figures() as figures:
+            figures.draw("plot_maps", {"axes": {"b": [1.0], "m": [2.0]}, "value": np.ones((1, 1))}, "value", "c.png")
+            figures.files()
+    except RuntimeError as exc:
+        report["error"] = str(exc)
+    report["killed"] = figures._process.exitcode is not None
+    print(json.dumps(report))
+""")
+
+
+def test_a_forked_worker_draws_in_order_and_reports_its_errors(tmp_path):
+    done = subprocess.run([sys.executable, "-c", _SCRIPT, str(tmp_path)], capture_output=True, text=True, timeout=300, check=False)
+    assert done.returncode == 0, done.stderr[-2000:]
+    report = json.loads(done.stdout.strip().splitlines()[-1])
+    assert report["forked"] and report["ended"] == 0 and report["killed"]
+    assert report["files"] == [str(tmp_path / "a.png"), str(tmp_path / "b.png")]
+    assert "plot_maps: ValueError: the first two grid axes must be m and b" in report["error"]
+    # the same figure drawn here, where JAX has started and no worker is forked: the same bytes
+    jax.devices()
+    with Figures() as figures:
+        assert figures._process is None
+        figures.draw("plot_maps", {"axes": {"m": [1.0, 2.0], "b": [3.0, 4.0, 5.0]}, "value": jnp.arange(6.0).reshape(2, 3)},
+                     "value", str(tmp_path / "here.png"))
+        assert figures.files() == [str(tmp_path / "here.png")]
+    assert (tmp_path / "here.png").read_bytes() == (tmp_path / "a.png").read_bytes()
+
+
+def test_an_error_drawing_here_is_raised_as_it_is():
+    jax.devices()
+    with pytest.raises(ValueError, match="the first two grid axes"), Figures() as figures:
+        figures.draw("plot_maps", {"axes": {"b": [1.0], "m": [2.0]}, "value": np.ones((1, 1))}, "value", "never.png")
+
+
+def test_what_crosses_to_the_worker_is_numpy_in_the_same_order():
+    tree = {"z": jnp.ones(2), "a": [jnp.zeros(1), 3.0, "name"], "t": (jnp.ones(()),)}
+    host = _host(tree)
+    assert list(host) == ["z", "a", "t"]  # jax.tree_util would sort the keys: a legend's order
+    assert all(type(x) is np.ndarray for x in (host["z"], host["a"][0], host["t"][0]))
+    assert host["a"][1:] == [3.0, "name"]
