@@ -7,6 +7,7 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -60,15 +61,18 @@ def _deviation(path, phase, traj, start, goal):
 @programs.jit
 def _scenarios(path, phase, start, goal):
     """The four rollouts of :func:`spatial_adaptation`, the obstacle and the three deviations, as
-    one program (one load from the cache, where separately they were eight and 46 small ones)."""
+    one program (one load from the cache, where separately they were eight and 46 small ones).
+    The three without the obstacle are one ``vmap``ped rollout: one loop to compile, as before."""
     obstacles = _obstacle_on_path(path, 0.03, 0.5)
-    original = rollout(path, phase)
-    new_goal = rollout(path, phase, path.start, goal)
-    new_start = rollout(path, phase, start, path.goal)
+    starts, goals = jnp.stack([path.start, path.start, start]), jnp.stack([path.goal, goal, path.goal])
+
+    def free(start_, goal_):
+        trajectory = rollout(path, phase, start_, goal_)
+        return trajectory, _deviation(path, phase, trajectory, start_, goal_)
+
+    trajectories, deviations = jax.vmap(free)(starts, goals)
+    original, new_goal, new_start = (jax.tree_util.tree_map(lambda x, k=k: x[k], trajectories) for k in range(3))
     avoided = rollout(path, phase, obstacles=obstacles)
-    deviations = jnp.stack([_deviation(path, phase, original, path.start, path.goal),
-                            _deviation(path, phase, new_goal, path.start, goal),
-                            _deviation(path, phase, new_start, start, path.goal)])
     return (original, new_goal, new_start, avoided), obstacles, deviations
 
 

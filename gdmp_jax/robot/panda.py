@@ -143,13 +143,18 @@ def inverse_kinematics(positions, q_start=HOME, rotation=DOWN, iterations: int =
     rotation = jnp.broadcast_to(jnp.asarray(rotation, dtype=float), (positions.shape[0], 3, 3))
     q, residual = _ik_along(positions, rotation, jnp.asarray(q_start, dtype=float), int(iterations))
     if is_concrete(positions):
-        bad = np.flatnonzero(np.asarray(residual) > tol)
-        if bad.size:
-            k = int(bad[0])
-            raise ValueError(
-                f"IK target {k} at {np.asarray(positions[k]).round(4).tolist()} is out of reach: residual {float(residual[k]):.3g}"
-            )
+        _check_reach(positions, residual, tol)
     return q, residual
+
+
+def _check_reach(positions, residual, tol: float) -> None:
+    """``ValueError`` naming the first IK target whose residual exceeds ``tol``."""
+    bad = np.flatnonzero(np.asarray(residual) > tol)
+    if bad.size:
+        k = int(bad[0])
+        raise ValueError(
+            f"IK target {k} at {np.asarray(positions[k]).round(4).tolist()} is out of reach: residual {float(residual[k]):.3g}"
+        )
 
 
 class MJXPanda:
@@ -346,19 +351,32 @@ def fit_joint_path(samples, path, start=None, goal=None, n_basis: int = 22, rota
     GeometricPath over ``s`` with 7 output columns (radians); raises ``ValueError`` for a target
     out of reach (see :func:`inverse_kinematics`).
     """
-    from gdmp_jax.path import fit_path
-    from gdmp_jax.scaling import scaling
+    from gdmp_jax.scaling import check_scaling
 
     start = path.start if start is None else jnp.asarray(start)
     goal = path.goal if goal is None else jnp.asarray(goal)
-    eta = scaling(path, start, goal)
+    check_scaling(path, start, goal)  # the program's scaling cannot raise: checked here
     count = int(samples.count)
-    targets = goal + eta * (samples.y[:count, :3] - path.goal)
+    joint_path, targets, residual = _joint_path(samples, path, start, goal, jnp.asarray(rotation, dtype=float),
+                                                orientation, count, n_basis)
+    _check_reach(targets, residual, 1e-6)
+    return joint_path
+
+
+@functools.partial(programs.jit, static_argnames=("count", "n_basis"))
+def _joint_path(samples, path, start, goal, rotation, orientation, count: int, n_basis: int):
+    """:func:`fit_joint_path` before its checks, one compiled program (its eager steps were a
+    dozen small programs and three loads); the path, the IK targets and their residuals."""
+    from gdmp_jax.path import fit_path
+    from gdmp_jax.scaling import scaling
+
+    targets = goal + scaling(path, start, goal) * (samples.y[:count, :3] - path.goal)
     if orientation is not None:
         from gdmp_jax.orientation import evaluate_orientation
         from gdmp_jax.quaternion import to_matrix
 
         rotation = to_matrix(evaluate_orientation(orientation, samples.s[:count])[0])
-    q, _ = inverse_kinematics(targets, rotation=rotation)
+    rotation = jnp.broadcast_to(rotation, (count, 3, 3))
+    q, residual = _ik_along(targets, rotation, jnp.asarray(HOME, dtype=float), 100)
     joints = jnp.concatenate([q, jnp.broadcast_to(q[-1], (samples.s.shape[0] - count, 7))], axis=0)
-    return fit_path(samples._replace(y=joints), n_basis)
+    return fit_path(samples._replace(y=joints), n_basis), targets, residual
