@@ -1,21 +1,31 @@
-"""Figures drawn in a second process, beside the computation.
+"""Figures drawn in two worker processes, beside the computation.
 
-Importing matplotlib and drawing a figure (0.1-0.5 s each) is Python work that holds the GIL.
-In a forked worker it runs on the second core while JAX computes in this process. The worker is
-forked before JAX starts its runtime, because a fork after it is unsafe (XLA's threads), and it
-is never given a JAX array: the arguments are converted to NumPy first. Where ``fork`` is missing
-or the runtime is already up (``cli.main`` called in a process that has used JAX), each figure
-is drawn here, at once. The files are the same either way (tested).
+Importing matplotlib and drawing a figure (0.1-0.6 s each) is Python work that holds the GIL.
+In forked workers it runs while JAX computes in this process, and two workers draw the last
+figures side by side once the computation is done. The first worker is forked before JAX starts
+its runtime, because a fork after it is unsafe (XLA's threads); it forks the second once it has
+imported matplotlib, so the import is paid once. Both are in a process group of their own, which
+the command kills if it fails or is interrupted, so no figure is written after it has ended;
+they end by themselves within a second if the command dies. They are never given a JAX array:
+the arguments are converted to NumPy first. Where ``fork`` is missing or the runtime is already up
+(``cli.main`` called in a process that has used JAX), each figure is drawn here, at once. The
+files are the same either way (tested).
 """
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing
+import os
+import queue
 import signal
 
 import jax
 import numpy as np
 from jax._src import xla_bridge
+
+#: How often [s] an idle worker checks that the process that forked it is alive.
+_POLL = 1.0
 
 
 def _can_fork() -> bool:
@@ -25,7 +35,7 @@ def _can_fork() -> bool:
 
 
 def _host(tree):
-    """``tree`` with every JAX array as a NumPy array (what may cross to the worker); dicts keep
+    """``tree`` with every JAX array as a NumPy array (what may cross to the workers); dicts keep
     their order (``jax.tree_util`` would sort their keys, and a figure's legend with them)."""
     if isinstance(tree, jax.Array):
         return np.asarray(tree)
@@ -46,62 +56,85 @@ def _draw(job):
     return getattr(plots, name)(*args, **kwargs)
 
 
-def _serve(jobs, connection) -> None:
-    """The worker: draw each job of the queue ``jobs`` and send back ``(True, file)`` or
-    ``(False, error)``, until ``None``. Ctrl-C is for the command, which ends the worker."""
+def _serve(jobs, results) -> None:
+    """The first worker: import matplotlib, fork the second, and with it draw the jobs
+    ``(index, job)`` of the queue ``jobs``, sending ``(index, True, file)`` or ``(index, False,
+    error)`` to ``results``, until ``None`` (one for each worker)."""
+    os.setpgid(0, 0)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
     import gdmp_jax.plots  # noqa: F401  (matplotlib's import, while the command computes)
 
-    while True:
-        job = jobs.get()
-        if job is None:
-            return
+    parent = os.getppid()
+    second = os.fork()
+    if second == 0:
         try:
-            connection.send((True, _draw(job)))
+            _draw_jobs(jobs, results, os.getppid())
+        finally:
+            os._exit(0)
+    _draw_jobs(jobs, results, parent)
+    os.waitpid(second, 0)
+
+
+def _draw_jobs(jobs, results, parent: int) -> None:
+    """Draw what ``jobs`` holds until ``None``, or until the process ``parent`` is gone."""
+    while True:
+        try:
+            item = jobs.get(timeout=_POLL)
+        except queue.Empty:
+            if os.getppid() != parent:
+                return
+            continue
+        if item is None:
+            return
+        index, job = item
+        try:
+            results.send((index, True, _draw(job)))
         except Exception as exc:  # noqa: BLE001  (re-raised in the command by Figures.files)
-            connection.send((False, RuntimeError(f"{job[0]}: {type(exc).__name__}: {exc}")))
+            message = f"{job[0]}: {type(exc).__name__}: {exc}"[:1000]  # short: one atomic write to the shared pipe
+            results.send((index, False, RuntimeError(message)))
 
 
 class Figures:
-    """Figures of :mod:`gdmp_jax.plots` drawn in a worker process where one can be forked.
+    """Figures of :mod:`gdmp_jax.plots` drawn by worker processes where they can be forked.
 
-    Use it as a context manager, entered before the command computes anything: the worker is
-    forked then, and is ended on leaving (killed if an exception leaves the block).
+    Use it as a context manager, entered before the command computes anything: the first worker
+    is forked then, and both are ended on leaving (killed if an exception leaves the block).
     """
 
     def __init__(self):
-        self._pending, self._done = [], []
-        self._process = self._connection = self._jobs = None
+        self._count, self._done = 0, {}
+        self._process = self._results = self._jobs = None
         if _can_fork():
             context = multiprocessing.get_context("fork")
-            self._jobs = context.Queue()  # its feeder thread sends: no wait while the worker draws
-            self._connection, theirs = context.Pipe(duplex=False)
+            self._jobs = context.Queue()  # its feeder thread sends: no wait while a worker draws
+            self._results, theirs = context.Pipe(duplex=False)
             self._process = context.Process(target=_serve, args=(self._jobs, theirs), daemon=True, name="gdmp-figures")
             self._process.start()
+            with contextlib.suppress(OSError):  # also here: killpg must find the group at once
+                os.setpgid(self._process.pid, self._process.pid)
             theirs.close()
 
     def draw(self, name: str, *args, **kwargs) -> None:
         """Draw ``gdmp_jax.plots.<name>(*args, **kwargs)``; its file name comes with :meth:`files`."""
         job = (name, _host(args), _host(kwargs))
         if self._process is None:
-            self._done.append(_draw(job))
+            self._done[self._count] = _draw(job)
         else:
-            self._jobs.put(job)
-            self._pending.append(name)
+            self._jobs.put((self._count, job))
+        self._count += 1
 
     def files(self) -> list[str]:
-        """The names of the figures drawn so far, in the order asked for (waits for the worker)."""
-        while self._pending:
-            self._pending.pop(0)
+        """The names of the figures asked for so far, in that order (waits for the workers)."""
+        while len(self._done) < self._count:
             try:
-                ok, value = self._connection.recv()
+                index, ok, value = self._results.recv()
             except EOFError:
-                raise RuntimeError("the figure worker ended before drawing every figure") from None
+                raise RuntimeError("the figure workers ended before drawing every figure") from None
             if not ok:
                 raise value
-            self._done.append(value)
-        return list(self._done)
+            self._done[index] = value
+        return [self._done[k] for k in range(self._count)]
 
     def __enter__(self):
         return self
@@ -111,10 +144,13 @@ class Figures:
             return
         if kind is None:
             self._jobs.put(None)
+            self._jobs.put(None)
             self._process.join()
         else:  # interrupted or failed: no figure is drawn after the command has ended
+            with contextlib.suppress(OSError):
+                os.killpg(self._process.pid, signal.SIGKILL)
             self._process.kill()
             self._process.join()
             self._jobs.cancel_join_thread()
         self._jobs.close()
-        self._connection.close()
+        self._results.close()

@@ -45,7 +45,6 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
-import optax
 
 from gdmp_jax import programs
 from gdmp_jax.hermite import interpolate
@@ -133,6 +132,8 @@ def _minimise(theta, required, eps, iterations: int, memory: int, linesearch: st
     one gradient, not a gradient per trial: on the GPU the strong Wolfe test on every trial's
     gradient gave the same T_f at twice the time (README).
     """
+    import optax  # here: its import (0.25 s) is paid by the gradient solver alone, not by every plan
+
     objective = lambda x: eps * jax.nn.logsumexp(required(x) / eps)  # noqa: E731
     value_and_grad = jax.value_and_grad(objective)
     value, grad = value_and_grad(theta)
