@@ -15,6 +15,7 @@ or the cache's loading, the run and the writing. The reference in the same proce
 from __future__ import annotations
 
 import argparse
+import importlib.metadata
 import os
 import subprocess
 import sys
@@ -106,7 +107,7 @@ def main() -> None:
         imports = min(_import_time() for _ in range(3))
     print(f"import gdmp_jax.cli: {imports:.2f} s")
     write_json("bench_cli.json", {"samples": {k: v["samples"] for k, v in files.items()}, "import_s": imports,
-                                  "commands": rows})
+                                  "ml_dtypes": importlib.metadata.version("ml_dtypes"), "commands": rows})
 
 
 if __name__ == "__main__":

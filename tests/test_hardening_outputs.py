@@ -134,6 +134,22 @@ def test_a_signal_ends_a_sweep_with_one_line_and_no_fragment(tmp_path, signum, c
     lines = [line for line in err.replace("\r", "\n").splitlines() if line.startswith("gdmp:") or "Traceback" in line]
     assert lines == [f"gdmp: {word} ({'Ctrl-C' if signum == signal.SIGINT else 'SIGTERM'}); no partial file was left"]
     assert not out.exists() or os.listdir(out) == []
+    assert _left_running(str(out)) == [], "a figure worker outlived the command"
+
+
+def _left_running(marker: str) -> list:
+    """Processes whose command line holds ``marker`` (forked workers keep their parent's), after
+    a second's grace; empty where ``/proc`` is missing."""
+    time.sleep(1.0)
+    found = []
+    for pid in filter(str.isdigit, os.listdir("/proc") if os.path.isdir("/proc") else []):
+        try:
+            with open(f"/proc/{pid}/cmdline", "rb") as fh:
+                if marker.encode() in fh.read():
+                    found.append(int(pid))
+        except OSError:
+            continue
+    return found
 
 
 def test_sigterm_while_a_file_is_written_leaves_the_old_file_and_no_fragment(tmp_path):

@@ -355,11 +355,13 @@ def fit_joint_path(samples, path, start=None, goal=None, n_basis: int = 22, rota
 
     start = path.start if start is None else jnp.asarray(start)
     goal = path.goal if goal is None else jnp.asarray(goal)
-    check_scaling(path, start, goal)  # the program's scaling cannot raise: checked here
+    if is_concrete(path, start, goal):
+        check_scaling(path, start, goal)  # the program's scaling cannot raise: checked here
     count = int(samples.count)
     joint_path, targets, residual = _joint_path(samples, path, start, goal, jnp.asarray(rotation, dtype=float),
                                                 orientation, count, n_basis)
-    _check_reach(targets, residual, 1e-6)
+    if is_concrete(targets):
+        _check_reach(targets, residual, 1e-6)
     return joint_path
 
 
