@@ -5,6 +5,7 @@ import json
 import subprocess
 import sys
 import textwrap
+import threading
 
 import jax
 import jax.numpy as jnp
@@ -67,3 +68,17 @@ def test_what_crosses_to_the_worker_is_numpy_in_the_same_order():
     assert list(host) == ["z", "a", "t"]  # jax.tree_util would sort the keys: a legend's order
     assert all(type(x) is np.ndarray for x in (host["z"], host["a"][0], host["t"][0]))
     assert host["a"][1:] == [3.0, "name"]
+
+
+def test_no_worker_is_forked_beside_another_thread(monkeypatch):
+    from gdmp_jax.cli import _figures
+
+    monkeypatch.setattr(_figures.xla_bridge, "backends_are_initialized", lambda: False)  # as in a fresh `gdmp`
+    stop = threading.Event()
+    other = threading.Thread(target=stop.wait)
+    other.start()
+    try:
+        assert not _figures._can_fork()
+    finally:
+        stop.set()
+        other.join()

@@ -7,8 +7,9 @@ its runtime, because a fork after it is unsafe (XLA's threads); it forks the sec
 imported matplotlib, so the import is paid once. Both are in a process group of their own, which
 the command kills if it fails or is interrupted, so no figure is written after it has ended;
 they end by themselves within a second if the command dies. They are never given a JAX array:
-the arguments are converted to NumPy first. Where ``fork`` is missing or the runtime is already up
-(``cli.main`` called in a process that has used JAX), each figure is drawn here, at once. The
+the arguments are converted to NumPy first. Where ``fork`` is missing, the runtime is already up
+(``cli.main`` called in a process that has used JAX) or other threads run, each figure is drawn
+here, at once. The
 files are the same either way (tested).
 """
 
@@ -19,6 +20,7 @@ import multiprocessing
 import os
 import queue
 import signal
+import threading
 
 import jax
 import numpy as np
@@ -29,9 +31,11 @@ _POLL = 1.0
 
 
 def _can_fork() -> bool:
-    """True where a fork is safe: ``fork`` exists and JAX's runtime has not started."""
+    """True where a fork is safe: ``fork`` exists, JAX's runtime has not started and no other
+    Python thread runs (a notebook's kernel, a caller's threads: one may hold a lock the worker needs)."""
     initialized = getattr(xla_bridge, "backends_are_initialized", lambda: True)  # private: assume started if gone
-    return "fork" in multiprocessing.get_all_start_methods() and not initialized()
+    return ("fork" in multiprocessing.get_all_start_methods() and not initialized()
+            and threading.active_count() == 1)
 
 
 def _host(tree):
@@ -153,4 +157,6 @@ class Figures:
             self._process.join()
             self._jobs.cancel_join_thread()
         self._jobs.close()
+        if kind is None:
+            self._jobs.join_thread()  # its feeder thread ended: a later Figures may fork again
         self._results.close()
