@@ -35,7 +35,11 @@ class Adaptation(NamedTuple):
     metrics: dict
 
 
-def obstacle_on_path(model: GDMPModel, radius: float = 0.03, fraction: float = 0.5) -> SphereObstacles:
+#: Fig. 3c's obstacle: its radius [m] and where it stands, as a fraction of ``s_f``.
+OBSTACLE_RADIUS, OBSTACLE_FRACTION = 0.03, 0.5
+
+
+def obstacle_on_path(model: GDMPModel, radius: float = OBSTACLE_RADIUS, fraction: float = OBSTACLE_FRACTION) -> SphereObstacles:
     """A sphere centred 1 cm beside the path at ``s = fraction * s_f`` (so it blocks the path)."""
     return _obstacle_on_path(model.path, radius, fraction)
 
@@ -63,7 +67,7 @@ def _scenarios(path, phase, start, goal):
     """The four rollouts of :func:`spatial_adaptation`, the obstacle and the three deviations, as
     one program (one load from the cache, where separately they were eight and 46 small ones).
     The three without the obstacle are one ``vmap``ped rollout: one loop to compile, as before."""
-    obstacles = _obstacle_on_path(path, 0.03, 0.5)
+    obstacles = _obstacle_on_path(path, OBSTACLE_RADIUS, OBSTACLE_FRACTION)
     starts, goals = jnp.stack([path.start, path.start, start]), jnp.stack([path.goal, goal, path.goal])
 
     def free(start_, goal_):

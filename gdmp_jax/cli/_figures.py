@@ -104,12 +104,16 @@ class Figures:
 
     Use it as a context manager, entered before the command computes anything: the first worker
     is forked then, and both are ended on leaving (killed if an exception leaves the block).
+
+    Parameters
+    ----------
+    worker : False where nothing will be drawn: no worker is forked, a figure is drawn here.
     """
 
-    def __init__(self):
+    def __init__(self, worker: bool = True):
         self._count, self._done = 0, {}
         self._process = self._results = self._jobs = None
-        if _can_fork():
+        if worker and _can_fork():
             context = multiprocessing.get_context("fork")
             self._jobs = context.Queue()  # its feeder thread sends: no wait while a worker draws
             self._results, theirs = context.Pipe(duplex=False)

@@ -84,7 +84,7 @@ def _write(out_dir: str, result: dict, grid: dict, figures) -> list:
     ``figures``, a :class:`~gdmp_jax.cli._figures.Figures`, while the tables are written); their names."""
     from gdmp_jax.sweep import write_csv
 
-    if len(grid["m"]) > 1 and len(grid["b"]) > 1:
+    if _has_maps(grid):
         for metric in ("cos_theta_rms", "sdot_rmsd", "phase_margin"):
             figures.draw("plot_maps", result, metric, os.path.join(out_dir, f"map_{metric}.png"))
     files = [write_csv(os.path.join(out_dir, "sweep.csv"), result)]
@@ -94,18 +94,24 @@ def _write(out_dir: str, result: dict, grid: dict, figures) -> list:
     return [*files, os.path.join(out_dir, "sweep.npz"), *figures.files()]
 
 
+def _has_maps(grid: dict) -> bool:
+    """Whether the sweep of ``grid`` draws maps: over more than one ``m`` and one ``b``."""
+    return len(grid["m"]) > 1 and len(grid["b"]) > 1
+
+
 def run(args) -> dict:
     """Sweep the closed loops of ``args`` into ``args.out``; the summary."""
-    with Figures() as figures:  # forked first, before JAX starts: it imports matplotlib while the loops run
-        return _run(args, figures)
+    check_stop_at(args.stop_at)
+    grid = _grid(args)
+    # forked first, before JAX starts: it imports matplotlib while the loops run (no worker without maps)
+    with Figures(worker=_has_maps(grid)) as figures:
+        return _run(args, grid, figures)
 
 
-def _run(args, figures) -> dict:
+def _run(args, grid, figures) -> dict:
     from gdmp_jax.loop import LoopConfig
     from gdmp_jax.sweep import margin_map, sweep_loops
 
-    check_stop_at(args.stop_at)
-    grid = _grid(args)
     process, processes = _distributed.join(args)  # before anything computes; each process sweeps its part
     if process == 0:
         os.makedirs(args.out, exist_ok=True)

@@ -119,7 +119,11 @@ def _ik_along(positions, rotation, q_start, iterations: int):
     return q, residual
 
 
-def inverse_kinematics(positions, q_start=HOME, rotation=DOWN, iterations: int = 100, tol: float = 1e-6):
+#: The largest IK residual [m] of a target counted as reached (:func:`inverse_kinematics`).
+IK_TOL = 1e-6
+
+
+def inverse_kinematics(positions, q_start=HOME, rotation=DOWN, iterations: int = 100, tol: float = IK_TOL):
     """Damped least-squares IK along a sequence of TCP positions, warm-started sample to sample.
 
     Parameters
@@ -361,7 +365,7 @@ def fit_joint_path(samples, path, start=None, goal=None, n_basis: int = 22, rota
     joint_path, targets, residual = _joint_path(samples, path, start, goal, jnp.asarray(rotation, dtype=float),
                                                 orientation, count, n_basis)
     if is_concrete(targets):
-        _check_reach(targets, residual, 1e-6)
+        _check_reach(targets, residual, IK_TOL)
     return joint_path
 
 
@@ -378,7 +382,6 @@ def _joint_path(samples, path, start, goal, rotation, orientation, count: int, n
         from gdmp_jax.quaternion import to_matrix
 
         rotation = to_matrix(evaluate_orientation(orientation, samples.s[:count])[0])
-    rotation = jnp.broadcast_to(rotation, (count, 3, 3))
-    q, residual = _ik_along(targets, rotation, jnp.asarray(HOME, dtype=float), 100)
+    q, residual = inverse_kinematics(targets, rotation=rotation)  # traced: its check is fit_joint_path's
     joints = jnp.concatenate([q, jnp.broadcast_to(q[-1], (samples.s.shape[0] - count, 7))], axis=0)
     return fit_path(samples._replace(y=joints), n_basis), targets, residual
