@@ -2,10 +2,13 @@
 interpreter, drawing here in a process whose JAX runtime is up (this one)."""
 
 import json
+import os
+import signal
 import subprocess
 import sys
 import textwrap
 import threading
+import time
 
 import jax
 import jax.numpy as jnp
@@ -54,6 +57,47 @@ def test_a_forked_worker_draws_in_order_and_reports_its_errors(tmp_path):
                      "value", str(tmp_path / "here.png"))
         assert figures.files() == [str(tmp_path / "here.png")]
     assert (tmp_path / "here.png").read_bytes() == (tmp_path / "a.png").read_bytes()
+
+
+#: A command that dies without leaving the block (SIGKILL, a crash): it prints its first worker's pid.
+_KILLED = textwrap.dedent("""
+    import os, signal, sys
+    import numpy as np
+    from gdmp_jax.cli._figures import Figures
+    figures = Figures()
+    figures.draw("plot_phase_profiles", {"x": (np.arange(3.0), np.arange(3.0))}, os.path.join(sys.argv[1], "a.png"))
+    figures.files()  # drawn: the first worker has forked the second
+    print(figures._process.pid, flush=True)
+    os.kill(os.getpid(), signal.SIGKILL)
+""")
+
+
+def _group(pgid: int) -> list:
+    """The live (not zombie) processes of the process group ``pgid``, from ``/proc``."""
+    found = []
+    for pid in filter(str.isdigit, os.listdir("/proc")):
+        try:
+            with open(f"/proc/{pid}/stat") as fh:
+                fields = fh.read().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if fields[0] != "Z" and int(fields[2]) == pgid:
+            found.append(int(pid))
+    return found
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc"), reason="reads the process table from /proc")
+def test_both_workers_end_when_the_command_is_killed(tmp_path):
+    log = tmp_path / "log"
+    with open(log, "w") as fh:  # a file, not a pipe: a worker left running would hold a pipe open
+        done = subprocess.run([sys.executable, "-c", _KILLED, str(tmp_path)], stdout=fh, stderr=subprocess.STDOUT,
+                              timeout=300, check=False)
+    assert done.returncode == -signal.SIGKILL, log.read_text()[-2000:]
+    group = int(log.read_text().split()[0])
+    deadline = time.monotonic() + 10
+    while _group(group) and time.monotonic() < deadline:  # an idle worker looks every second (_POLL)
+        time.sleep(0.1)
+    assert _group(group) == []
 
 
 def test_an_error_drawing_here_is_raised_as_it_is():

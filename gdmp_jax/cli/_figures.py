@@ -71,26 +71,29 @@ def _serve(jobs, results) -> None:
 
     parent = os.getppid()
     second = os.fork()
-    if second == 0:
+    if second == 0:  # the second watches the first worker, its parent
         try:
             _draw_jobs(jobs, results, os.getppid())
         finally:
             os._exit(0)
-    _draw_jobs(jobs, results, parent)
+    if not _draw_jobs(jobs, results, parent):  # the command died (a crash, SIGKILL): so does the second
+        with contextlib.suppress(OSError):
+            os.kill(second, signal.SIGKILL)
     os.waitpid(second, 0)
 
 
-def _draw_jobs(jobs, results, parent: int) -> None:
-    """Draw what ``jobs`` holds until ``None``, or until the process ``parent`` is gone."""
+def _draw_jobs(jobs, results, parent: int) -> bool:
+    """Draw what ``jobs`` holds until ``None`` (then True), or until the process ``parent`` is
+    gone (False)."""
     while True:
         try:
             item = jobs.get(timeout=_POLL)
         except queue.Empty:
             if os.getppid() != parent:
-                return
+                return False
             continue
         if item is None:
-            return
+            return True
         index, job = item
         try:
             results.send((index, True, _draw(job)))
