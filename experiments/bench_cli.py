@@ -7,8 +7,9 @@ same demonstration sampled to ``--samples`` points, as ``python -m gdmp_jax.cli 
 process, twice: the first call with an empty persistent compilation cache (``GDMP_CACHE_DIR`` a
 new folder: everything compiles), the second with the cache the first call filled. The wall time
 of each call includes the interpreter, the imports (timed alone as ``import``), the compilation
-or the cache's loading, the run and the writing. The reference in the same process is the
-``--no-cache`` call, which compiles every time (what every call cost before the cache):
+or the cache's loading, the run and the writing; its CPU time (user and system, the figure
+workers included) over the cores is the least wall time any overlap of its work could give.
+The reference in the same process is the ``--no-cache`` call, which compiles every time (what every call cost before the cache):
 ``second_over_no_cache`` is the ratio. Writes ``bench_cli.json``.
 """
 
@@ -17,6 +18,7 @@ from __future__ import annotations
 import argparse
 import importlib.metadata
 import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -43,16 +45,19 @@ COMMANDS = {
 
 
 def _call(args, cache, workdir):
-    """Wall time [s] of one ``gdmp`` process (``cache``: the cache folder, or None: ``--no-cache``)."""
+    """Wall and CPU time [s] of one ``gdmp`` process and the processes it waited for
+    (``cache``: the cache folder, or None: ``--no-cache``)."""
     env = {**os.environ, "GDMP_CACHE_DIR": cache or ""}
     env.pop("GDMP_NO_CACHE", None)
     command = [sys.executable, "-m", "gdmp_jax.cli", *args, *([] if cache else ["--no-cache"])]
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     start = time.perf_counter()
     done = subprocess.run(command, cwd=workdir, env=env, capture_output=True, text=True)
     wall = time.perf_counter() - start
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
     if done.returncode != 0:
         raise RuntimeError(f"{' '.join(args)} failed: {done.stderr.strip()}")
-    return wall
+    return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
 
 
 def _import_time() -> float:
@@ -97,16 +102,18 @@ def main() -> None:
                     filled = [a.replace("OUT", out) for a in COMMANDS[command]]
                     return _call([names.get(a, a) for a in filled], cache if use_cache else None, root)
 
-                first = run(True)
-                second = min(run(True) for _ in range(args.repeat))
-                no_cache = run(False)
-                rows[f"{command} ({demo})"] = {"first_s": first, "second_s": second, "no_cache_s": no_cache,
+                first, first_cpu = run(True)
+                second, second_cpu = min(run(True) for _ in range(args.repeat))
+                no_cache, _ = run(False)
+                rows[f"{command} ({demo})"] = {"first_s": first, "first_cpu_s": first_cpu, "second_s": second,
+                                               "second_cpu_s": second_cpu, "no_cache_s": no_cache,
                                                "second_over_no_cache": second / no_cache}
-                print(f"{command:>9} {demo:>14}: first {first:6.2f} s  second {second:6.2f} s  "
-                      f"no cache {no_cache:6.2f} s  ({no_cache / second:.1f}x)", flush=True)
+                print(f"{command:>9} {demo:>14}: first {first:6.2f} s (CPU {first_cpu:6.2f} s)  second {second:6.2f} s "
+                      f"(CPU {second_cpu:5.2f} s)  no cache {no_cache:6.2f} s  ({no_cache / second:.1f}x)", flush=True)
         imports = min(_import_time() for _ in range(3))
     print(f"import gdmp_jax.cli: {imports:.2f} s")
     write_json("bench_cli.json", {"samples": {k: v["samples"] for k, v in files.items()}, "import_s": imports,
+                                  "cores": os.cpu_count(),
                                   "ml_dtypes": importlib.metadata.version("ml_dtypes"), "commands": rows})
 
 

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import logging
 import os
 import re
 import signal
@@ -161,13 +162,21 @@ def main(argv=None) -> int:
 
 
 def console() -> None:
-    """The ``gdmp`` console script: :func:`main`, then exit with its code. After Ctrl-C or SIGTERM
-    (130, 143) the process ends at once (``os._exit``, the streams flushed): XLA's threads may
-    still be running the interrupted computation, and the interpreter's teardown under them can
-    crash (a segmentation fault instead of the exit code)."""
+    """The ``gdmp`` console script: :func:`main`, then the process ends with its code at once
+    (``os._exit``, the streams flushed). The interpreter's teardown of JAX's runtime took
+    0.3-0.4 s of every call (``gdmp margin``: 1.05-1.33 s, 0.78-0.97 s without it) and holds
+    nothing a command needs: its files are written and moved, its figure workers joined. A
+    multi-process run first shuts its ``jax.distributed`` client down, as JAX's exit handler
+    would. After Ctrl-C or SIGTERM (130, 143) XLA's threads may still be running the interrupted
+    computation, and a teardown under them could crash (a segmentation fault instead of the code)."""
     code = main()
-    if code in (130, 143):
-        sys.stdout.flush()
-        sys.stderr.flush()
-        os._exit(code)
-    sys.exit(code)
+    if code not in (130, 143):
+        import jax
+
+        if jax.distributed.is_initialized():
+            jax.distributed.shutdown()
+    logging.shutdown()
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(OSError, ValueError):  # a reader gone (``gdmp ... | head``) or a closed stream
+            stream.flush()
+    os._exit(code)
