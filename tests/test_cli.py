@@ -148,6 +148,8 @@ def test_plan_takes_end_accelerations_with_a_jerk_limit(tmp_path, insertion_mode
         (["--panda-joint-limits"], "needs a model with joint data"),
         (["--sdot-max", "1", "--n-cells", "100"], "n_cells must be a multiple"),
         (["--sdot-max", "0.5", "--sddot-max", "2", "--sddot-start", "1"], "sddot_start (an end acceleration) needs the jerk method"),
+        (["--sdot-max", "1", "--sdot-start", "-0.1"], "--sdot-start must be >= 0, got -0.1"),
+        (["--sdot-max", "1", "--sdot-end", "inf"], "--sdot-end must be finite"),
     ],
 )
 def test_plan_bad_input(tmp_path, insertion_model, capsys, extra, match):

@@ -174,8 +174,12 @@ def test_torques_and_moving_ends_are_refused_where_they_cannot_be_solved(inserti
                        dynamics=dynamics.panda_inverse_dynamics())
     with pytest.raises(ValueError, match="exact method"):
         min_time_phase(path, limits(sdot=0.5, sdddot=100.0), boundary=Boundary(0.1, 0.0), method="gradient")
-    with pytest.raises(ValueError, match="sdot_end must be finite and >= 0"):
+    with pytest.raises(ValueError, match="boundary sdot_end must be >= 0, got -1"):
         min_time_phase(path, limits(sdot=0.5), boundary=Boundary(0.0, -1.0))
+    with pytest.raises(ValueError, match="boundary sdot_start must be finite"):
+        min_time_phase(path, limits(sdot=0.5), boundary=Boundary(np.inf, 0.0))
+    with pytest.raises(ValueError, match="boundary sdot_start must be numeric"):
+        min_time_phase(path, limits(sdot=0.5), boundary=Boundary("fast", 0.0))
     with pytest.raises(ValueError, match="joint_torque"):
         min_time_phase(path, LIM, dynamics=dynamics.panda_inverse_dynamics())
 

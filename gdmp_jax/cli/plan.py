@@ -6,6 +6,7 @@ import os
 
 import numpy as np
 
+from gdmp_jax import _validation
 from gdmp_jax.cli._common import subcommand, unlimited, write_csv
 
 
@@ -70,8 +71,7 @@ def plan_phase(model, *, sdot_max=None, sddot_max=None, sdddot_max=None, task_vm
     if angular_vmax is not None and model.orientation is None:
         raise ValueError("--angular-vmax needs a model with an orientation: fit a demonstration with qw, qx, qy, qz")
     for flag, value in (("--sdot-start", sdot_start), ("--sdot-end", sdot_end)):
-        if not np.isfinite(value) or value < 0:
-            raise ValueError(f"{flag} must be finite and >= 0, got {value:g}")
+        _validation.positive(flag, value, allow_zero=True)  # named by its flag, before the library names the field
     return min_time_phase(model.path, lim, joint_path=model.joints if joint_limits or torque_limits else None,
                           n_cells=n_cells, orientation=model.orientation, angular_v=unlimited(angular_vmax),
                           dynamics=panda_inverse_dynamics() if torque_limits else None,

@@ -123,25 +123,14 @@ def check_problem(path, lim: Limits, joint_path, degree: int | None, concrete: b
 
 
 def check_boundary(boundary: Boundary) -> Boundary:
-    """``boundary`` as float64 arrays; ``ValueError`` naming a speed that is negative or not
-    finite, or an acceleration (``sddot_start``, ``sddot_end``: None stays None) that is not finite."""
+    """``boundary`` as float64 arrays; ``ValueError`` naming a speed that is not finite or is
+    negative, or an acceleration (``sddot_start``, ``sddot_end``: None stays None) that is not finite."""
     values = {}
     for name, value in zip(Boundary._fields, boundary):
-        if name.startswith("sddot"):
-            if value is None:
-                values[name] = None
-                continue
-            if _validation.not_a_number(value):
-                raise ValueError(f"boundary {name} must be a finite real number, got {value!r}")
-            arr = np.asarray(value, dtype=float)
-            if not np.all(np.isfinite(arr)):
-                raise ValueError(f"boundary {name} must be finite, got {arr.ravel()[np.argmax(~np.isfinite(arr))]:g}")
-            values[name] = arr
-            continue
-        arr = np.asarray(value, dtype=float)
-        if not np.all(np.isfinite(arr)) or np.any(arr < 0):
-            raise ValueError(f"boundary {name} must be finite and >= 0, got {arr.ravel()[np.argmax(~(arr >= 0) | ~np.isfinite(arr))]:g}")
-        values[name] = arr
+        if not name.startswith("sddot"):
+            values[name] = _validation.positive(f"boundary {name}", value, allow_zero=True)
+        else:
+            values[name] = None if value is None else _validation.as_finite(f"boundary {name}", value)
     return Boundary(**values)
 
 
