@@ -1,24 +1,29 @@
-"""Compiled programs kept across processes: ``jax.jit`` whose traced and lowered program a new
-process loads from disk (``jax.export``) instead of tracing and lowering the function again.
+"""Compiled programs kept across processes: ``jax.jit`` whose compiled program a new process
+loads from disk instead of tracing, lowering and compiling the function again.
 
 JAX's persistent compilation cache saves a program's XLA compilation, not its tracing and
 lowering, which every new process repeats for every jitted function: 0.2-1 s for the closed
 loop's gradient or the jerk-limited solver, most of a second ``gdmp`` call. :func:`jit` is
 ``jax.jit`` that, while :func:`use_directory` names a folder, exports each program on its first
-call, stores it there (``jax.export``'s serialisation) and, in a later process, deserialises it
-(about a millisecond) and calls it; its XLA compilation then comes from the persistent cache.
-Off by default: the library writes nothing until an entry point names a folder (the ``gdmp``
-command line does, beside its compilation cache; ``--no-cache`` keeps both off).
+call (``jax.export``: which refuses what no stored program may hold, a host callback), compiles
+it and stores the executable there (``jax.experimental.serialize_executable``); a later process
+loads that executable and calls it, with no trace, no lowering and no look-up in the persistent
+cache (the lowering of the exported call and SciPy's import for the LAPACK kernels were 0.2 s
+of a ``gdmp margin``). A program that calls LAPACK first gives XLA's kernels their routines
+(:func:`_initialize_lapack`: lowering does that for a traced one). Off by default: the library
+writes nothing until an entry point names a folder (the ``gdmp`` command line does, beside its
+compilation cache; ``--no-cache`` keeps both off).
 
 A stored program is found by a SHA-256 key of everything its trace depends on: the function's
 module and name; the bytes of every file of this package; the versions of jax, jaxlib, numpy and
-mujoco; ``jax_enable_x64`` and the default matmul precision; the backend and its device kind;
-the static arguments' values; the array arguments' tree structure, shapes, dtypes and weak
-types; and, for a closure, the values it closes over (:func:`describe`: arrays by their bytes,
-functions by their module, name and closure). A value that cannot be described so (an object
-known only by its address) takes the plain ``jax.jit`` for that call, as do calls under a trace
-(inside another ``jit``, ``vmap`` or ``grad``), runs over several devices or processes, and
-programs that cannot be exported (host callbacks). A file that does not load is exported again.
+mujoco; ``jax_enable_x64`` and the default matmul precision; the backend, its device kind and,
+the executable being machine code, the host's processor (:func:`_processor`); the static
+arguments' values; the array arguments' tree structure, shapes, dtypes and weak types; and, for
+a closure, the values it closes over (:func:`describe`: arrays by their bytes, functions by
+their module, name and closure). A value that cannot be described so (an object known only by
+its address) takes the plain ``jax.jit`` for that call, as do calls under a trace (inside
+another ``jit``, ``vmap`` or ``grad``), runs over several devices or processes, and programs
+that cannot be exported. A file that does not load is exported again.
 """
 
 from __future__ import annotations
@@ -38,6 +43,7 @@ from collections.abc import Callable, Mapping
 
 import jax
 import numpy as np
+from jax.experimental import serialize_executable
 
 __all__ = ["jit", "use_directory", "directory", "describe"]
 
@@ -171,7 +177,25 @@ def _versions(package_root: str) -> str:
 def _environment() -> str:
     device = jax.local_devices()[0]
     return (f"{_versions(_PACKAGE)};x64={jax.config.jax_enable_x64};"
-            f"precision={jax.config.jax_default_matmul_precision};{device.platform};{device.device_kind}")
+            f"precision={jax.config.jax_default_matmul_precision};{device.platform};{device.device_kind};"
+            f"{_processor()}")
+
+
+@functools.cache
+def _processor() -> str:
+    """The host's processor: its model and instruction-set flags (``/proc/cpuinfo``), else what
+    :mod:`platform` knows. An executable compiled for one processor may not run on another (a
+    folder shared by a cluster's nodes holds one program per kind of node)."""
+    import platform
+
+    try:
+        with open("/proc/cpuinfo") as fh:
+            lines = fh.read().splitlines()
+    except OSError:
+        lines = []
+    wanted = [line for line in lines if line.split(":")[0].strip() in ("model name", "flags")]
+    text = "\n".join(sorted(set(wanted))) or f"{platform.machine()} {platform.processor()}"
+    return hashlib.sha256(text.encode()).hexdigest()
 
 
 class jit:  # noqa: N801  (named as the function it stands in for)
@@ -245,8 +269,8 @@ class jit:  # noqa: N801  (named as the function it stands in for)
             program = self._export(folder, key, static, leaves, tree)
             if program is None:
                 return self._plain()(*args, **kwargs)
-        exported, out_tree = program
-        return jax.tree_util.tree_unflatten(out_tree, exported.call(*_committed(leaves)))
+        compiled, out_tree = program
+        return jax.tree_util.tree_unflatten(out_tree, compiled(*_committed(leaves)))
 
     def __getattr__(self, name):  # ``lower``, ``trace``, ``eval_shape``, ... of the plain jit
         if name.startswith("__") or "_fun" not in self.__dict__:
@@ -268,11 +292,14 @@ class jit:  # noqa: N801  (named as the function it stands in for)
         try:
             with open(path, "rb") as fh:
                 stored = pickle.load(fh)
-            program = (jax.export.deserialize(bytearray(stored["exported"])), stored["out_tree"])
+            if stored["lapack"]:
+                _initialize_lapack()
+            compiled = serialize_executable.deserialize_and_load(stored["executable"], stored["in_tree"],
+                                                                 stored["flat_out_tree"])
         except Exception:  # written by another version, or cut short: export it again
             return None
-        _PROGRAMS[key] = program
-        return program
+        _PROGRAMS[key] = (compiled, stored["out_tree"])
+        return _PROGRAMS[key]
 
     def _export(self, folder: str, key: str, static: dict, leaves: list, tree):
         out_trees = []
@@ -287,14 +314,25 @@ class jit:  # noqa: N801  (named as the function it stands in for)
             return out_leaves
 
         specs = [jax.ShapeDtypeStruct(np.shape(x), jax.typeof(x).dtype, weak_type=jax.typeof(x).weak_type) for x in leaves]
-        try:
+        try:  # the export refuses what no stored program may hold (a host callback)
             exported = jax.export.export(jax.jit(flat))(*specs)
-            blob = pickle.dumps({"exported": bytes(exported.serialize()), "out_tree": out_trees[-1]})
-        except Exception:  # e.g. a host callback, which no serialised program holds
+            compiled = jax.jit(exported.call).lower(*specs).compile()
+            executable, in_tree, flat_out_tree = serialize_executable.serialize(compiled)
+            blob = pickle.dumps({"executable": executable, "in_tree": in_tree, "flat_out_tree": flat_out_tree,
+                                 "out_tree": out_trees[-1], "lapack": b"lapack_" in exported.mlir_module_serialized})
+        except Exception:
             return None
-        _PROGRAMS[key] = (exported, out_trees[-1])
+        _PROGRAMS[key] = (compiled, out_trees[-1])
         _store(os.path.join(folder, key + ".program"), blob)
         return _PROGRAMS[key]
+
+
+def _initialize_lapack() -> None:
+    """Give XLA:CPU's LAPACK kernels their routines (from SciPy, 0.2 s) before a program that calls
+    them is loaded: lowering does it for a traced program, and a loaded executable is not lowered."""
+    from jaxlib import lapack
+
+    lapack.prepare_lapack_call("getrf", np.float64)
 
 
 def _committed(leaves: list) -> list:

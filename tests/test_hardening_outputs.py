@@ -4,6 +4,7 @@ Ctrl-C and SIGTERM, negative numbers in e-notation, and output folders left behi
 Each test runs the command line as a user would and looks at the exit code, the one stderr line
 and the files (content and mode) before and after."""
 
+import gc
 import os
 import signal
 import stat
@@ -135,6 +136,34 @@ def test_a_signal_ends_a_sweep_with_one_line_and_no_fragment(tmp_path, signum, c
     assert lines == [f"gdmp: {word} ({'Ctrl-C' if signum == signal.SIGINT else 'SIGTERM'}); no partial file was left"]
     assert not out.exists() or os.listdir(out) == []
     assert _left_running(str(out)) == [], "a figure worker outlived the command"
+
+
+@pytest.mark.parametrize("signum, raised", [(signal.SIGTERM, "_Terminated"), (signal.SIGINT, "KeyboardInterrupt")])
+def test_a_signal_inside_a_garbage_collection_callback_is_raised_after_it(signum, raised):
+    """Python ignores an exception raised in a gc callback (JAX runs one at every collection): a
+    sweep sent SIGTERM there ran to its end with exit code 0. The handler raises it once the
+    callback has returned."""
+    from gdmp_jax import cli
+
+    seen = []
+
+    def callback(phase, info):
+        if phase == "start" and not seen:
+            seen.append(phase)
+            signal.raise_signal(signum)  # delivered while this callback runs
+            for _ in range(100):  # instructions inside the callback: each may run the handler
+                pass
+
+    expected = cli._Terminated if raised == "_Terminated" else KeyboardInterrupt
+    with cli._terminate_as_exception():
+        gc.callbacks.append(callback)
+        try:
+            with pytest.raises(expected):
+                gc.collect()
+                time.sleep(5)  # outside the callback: raised here, when the signal comes again
+        finally:
+            gc.callbacks.remove(callback)
+    assert seen == ["start"]
 
 
 def _left_running(marker: str) -> list:

@@ -5,6 +5,7 @@ trace depends on; anything that cannot be keyed takes the plain ``jax.jit``."""
 from __future__ import annotations
 
 import functools
+import json
 import os
 import subprocess
 import sys
@@ -179,3 +180,32 @@ def test_the_library_stores_nothing_until_an_entry_point_names_a_folder(tmp_path
     done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr[-2000:]
     assert not any(name.endswith(".program") for _, _, files in os.walk(tmp_path) for name in files)
+
+
+#: Stores (or loads) a program that calls LAPACK (a linear solve) and prints its value and traces.
+_LAPACK = textwrap.dedent("""
+    import json, sys
+    import jax, jax.numpy as jnp, numpy as np
+    jax.config.update("jax_enable_x64", True)
+    from gdmp_jax import programs
+    programs.use_directory(sys.argv[1])
+    traces = []
+    def solve(a, b):
+        traces.append(1)
+        return jnp.linalg.solve(a, b)
+    a = np.array([[4.0, 1.0, 0.0], [1.0, 3.0, 1.0], [0.0, 1.0, 2.0]])
+    x = programs.jit(solve)(a, np.array([1.0, 2.0, 3.0]))
+    print(json.dumps({"x": np.asarray(x).tolist(), "traces": len(traces)}))
+""")
+
+
+def test_a_loaded_program_that_calls_lapack_runs_in_a_new_process(tmp_path):
+    """A loaded executable is not lowered, and lowering is what gives XLA's LAPACK kernels their
+    routines: without :func:`programs._initialize_lapack` the second process crashed."""
+    runs = [subprocess.run([sys.executable, "-c", _LAPACK, str(tmp_path)], capture_output=True, text=True, timeout=300)
+            for _ in range(2)]
+    assert [r.returncode for r in runs] == [0, 0], runs[-1].stderr[-2000:]
+    first, second = (json.loads(r.stdout.strip().splitlines()[-1]) for r in runs)
+    assert (first["traces"], second["traces"]) == (1, 0)  # the second process loaded it
+    assert second["x"] == first["x"]
+    np.testing.assert_allclose(first["x"], np.linalg.solve([[4.0, 1, 0], [1, 3, 1], [0, 1, 2]], [1.0, 2, 3]), rtol=1e-14)
