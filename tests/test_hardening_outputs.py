@@ -11,6 +11,7 @@ import stat
 import subprocess
 import sys
 import time
+import weakref
 
 import numpy as np
 import pytest
@@ -138,32 +139,41 @@ def test_a_signal_ends_a_sweep_with_one_line_and_no_fragment(tmp_path, signum, c
     assert _left_running(str(out)) == [], "a figure worker outlived the command"
 
 
+class _Object:
+    """Something a weak reference may point at."""
+
+
+@pytest.mark.parametrize("where", ["gc callback", "weakref callback"])
 @pytest.mark.parametrize("signum, raised", [(signal.SIGTERM, "_Terminated"), (signal.SIGINT, "KeyboardInterrupt")])
-def test_a_signal_inside_a_garbage_collection_callback_is_raised_after_it(signum, raised):
-    """Python ignores an exception raised in a gc callback (JAX runs one at every collection): a
-    sweep sent SIGTERM there ran to its end with exit code 0. The handler raises it once the
-    callback has returned."""
+def test_a_signal_whose_exception_python_ignores_is_sent_again(signum, raised, where):
+    """Python ignores an exception raised in a gc callback (JAX runs one at every collection), a
+    weakref callback or a ``__del__``: a sweep sent SIGTERM there ran to its end with exit code 0.
+    The signal is sent again, and raised where Python runs."""
     from gdmp_jax import cli
 
     seen = []
 
-    def callback(phase, info):
-        if phase == "start" and not seen:
-            seen.append(phase)
-            signal.raise_signal(signum)  # delivered while this callback runs
-            for _ in range(100):  # instructions inside the callback: each may run the handler
-                pass
+    def callback(*args):
+        if not seen:
+            seen.append(where)
+            signal.raise_signal(signum)  # its exception is raised here, inside the callback
 
     expected = cli._Terminated if raised == "_Terminated" else KeyboardInterrupt
+    target = _Object()
+    reference = weakref.ref(target, callback)
     with cli._terminate_as_exception():
-        gc.callbacks.append(callback)
         try:
             with pytest.raises(expected):
-                gc.collect()
+                if where == "gc callback":
+                    gc.callbacks.append(callback)
+                    gc.collect()
+                else:
+                    del target  # the weakref's callback runs now
                 time.sleep(5)  # outside the callback: raised here, when the signal comes again
         finally:
-            gc.callbacks.remove(callback)
-    assert seen == ["start"]
+            if callback in gc.callbacks:
+                gc.callbacks.remove(callback)
+    assert seen == [where] and reference is not None
 
 
 def _left_running(marker: str) -> list:

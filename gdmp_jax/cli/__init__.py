@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import gc
 import logging
 import os
 import re
@@ -75,51 +74,48 @@ class _Terminated(BaseException):
     """SIGTERM, raised where Python runs so that files being written are cleaned up."""
 
 
-#: After how long [s] a signal that arrived where an exception is ignored is sent again.
+#: After how long [s] a signal whose exception Python ignored is sent again.
 _RESEND = 0.01
 
 
 def _terminate(signum, frame):
-    """SIGTERM's handler: :class:`_Terminated` (SIGINT's: ``KeyboardInterrupt``) where Python runs."""
-    if _ignoring(frame):  # raised there it would be ignored, and the command would run on: sent again
-        timer = threading.Timer(_RESEND, os.kill, (os.getpid(), signum))  # (here it would recurse)
+    raise _Terminated
+
+
+def _ignored(previous):
+    """A ``sys.unraisablehook`` that sends SIGTERM or SIGINT again, :data:`_RESEND` s later, where
+    Python has ignored the exception its handler raised (in a garbage collection callback, which
+    JAX runs at every collection, a weakref callback or a ``__del__``): the command would run on.
+    Other exceptions go to ``previous``."""
+
+    def hook(unraisable):
+        if not isinstance(unraisable.exc_value, (_Terminated, KeyboardInterrupt)):
+            previous(unraisable)
+            return
+        signum = signal.SIGTERM if isinstance(unraisable.exc_value, _Terminated) else signal.SIGINT
+        timer = threading.Timer(_RESEND, os.kill, (os.getpid(), signum))
         timer.daemon = True
         timer.start()
-        return
-    raise _Terminated if signum == signal.SIGTERM else KeyboardInterrupt
 
-
-def _ignoring(frame) -> bool:
-    """Whether an exception raised at ``frame`` would be printed and ignored: inside a garbage
-    collection callback (JAX runs one at every collection) or a ``__del__``."""
-    callbacks = {getattr(callback, "__code__", None) for callback in gc.callbacks}
-    while frame is not None:
-        if frame.f_code in callbacks or frame.f_code.co_name == "__del__":
-            return True
-        frame = frame.f_back
-    return False
+    return hook
 
 
 @contextlib.contextmanager
 def _terminate_as_exception():
-    """Turn SIGTERM into :class:`_Terminated` (and SIGINT into ``KeyboardInterrupt``, where its
-    handler is Python's own) in the main thread while a command runs; a signal that arrives in a
-    garbage collection callback is raised once it has returned (Python ignores an exception there:
-    a sweep sent SIGTERM in JAX's callback ran to its end)."""
+    """Turn SIGTERM into :class:`_Terminated` in the main thread while a command runs; a SIGTERM
+    or Ctrl-C whose exception Python ignored is sent again (:func:`_ignored`: a sweep sent SIGTERM
+    in JAX's garbage collection callback ran to its end)."""
     try:
         previous = signal.signal(signal.SIGTERM, _terminate)
     except ValueError:  # not the main thread: leave signals alone
         yield
         return
-    interrupt = signal.getsignal(signal.SIGINT)
-    if interrupt is signal.default_int_handler:
-        signal.signal(signal.SIGINT, _terminate)
+    hook, sys.unraisablehook = sys.unraisablehook, _ignored(sys.unraisablehook)
     try:
         yield
     finally:
         signal.signal(signal.SIGTERM, previous)
-        if interrupt is signal.default_int_handler:
-            signal.signal(signal.SIGINT, interrupt)
+        sys.unraisablehook = hook
 
 
 def _missing_folders(args) -> list[str]:
