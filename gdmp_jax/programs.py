@@ -51,7 +51,7 @@ _DIRECTORY: list = [None]  # the folder of :func:`use_directory` (a list: no ``g
 _ADDRESS = re.compile(r" at 0x[0-9a-fA-F]+")
 _DEPTH = 32  # how deep :func:`describe` follows closures and attributes
 _PACKAGE = os.path.dirname(os.path.abspath(__file__))
-_PROGRAMS: dict = {}  # key -> (Exported, output tree) loaded or exported in this process
+_PROGRAMS: dict = {}  # key -> (compiled executable, output tree) loaded or made in this process
 _JITTED: collections.OrderedDict = collections.OrderedDict()  # description -> its plain jax.jit (:meth:`jit._plain`)
 _JITTED_KEPT = 64  # the most recent descriptions kept
 
