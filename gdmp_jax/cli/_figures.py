@@ -5,12 +5,12 @@ In forked workers it runs while JAX computes in this process, and two workers dr
 figures side by side once the computation is done. The first worker is forked before JAX starts
 its runtime, because a fork after it is unsafe (XLA's threads); it forks the second once it has
 imported matplotlib, so the import is paid once. Both are in a process group of their own, which
-the command kills if it fails or is interrupted, so no figure is written after it has ended;
-they end by themselves within a second if the command dies. They are never given a JAX array:
-the arguments are converted to NumPy first. Where ``fork`` is missing, the runtime is already up
-(``cli.main`` called in a process that has used JAX) or other threads run, each figure is drawn
-here, at once. The
-files are the same either way (tested).
+the command kills if it fails or is interrupted, so no figure is written after it has ended. If
+the command dies otherwise (a crash, SIGKILL), the first worker sees it within a second and
+kills the second. They are never given a JAX array: the arguments are converted to NumPy first.
+Where ``fork`` is missing, the runtime is already up (``cli.main`` called in a process that has
+used JAX) or other threads run, each figure is drawn here, at once. The files are the same
+either way (tested).
 """
 
 from __future__ import annotations
