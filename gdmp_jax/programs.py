@@ -10,7 +10,9 @@ it and stores the executable there (``jax.experimental.serialize_executable``); 
 loads that executable and calls it, with no trace, no lowering and no look-up in the persistent
 cache (the lowering of the exported call and SciPy's import for the LAPACK kernels were 0.2 s
 of a ``gdmp margin``). A program that calls LAPACK first gives XLA's kernels their routines
-(:func:`_initialize_lapack`: lowering does that for a traced one). Off by default: the library
+(:func:`_initialize_lapack`: lowering does that for a traced one). The executable to store is
+compiled afresh, never taken from the persistent cache (:func:`_compile_afresh`): one loaded from
+it serialises without its machine code. Off by default: the library
 writes nothing until an entry point names a folder (the ``gdmp`` command line does, beside its
 compilation cache; ``--no-cache`` keeps both off).
 
@@ -39,6 +41,7 @@ import os
 import pickle
 import re
 import tempfile
+import threading
 from collections.abc import Callable, Mapping
 
 import jax
@@ -54,6 +57,13 @@ _PACKAGE = os.path.dirname(os.path.abspath(__file__))
 _PROGRAMS: dict = {}  # key -> (compiled executable, output tree) loaded or made in this process
 _JITTED: collections.OrderedDict = collections.OrderedDict()  # description -> its plain jax.jit (:meth:`jit._plain`)
 _JITTED_KEPT = 64  # the most recent descriptions kept
+#: A compiler option at its default value: it gives an export's compilation a persistent-cache key
+#: of its own, which :func:`_compile_afresh` never writes, so that no compilation finds it there.
+_OWN_KEY = {"xla_dump_large_constants": False}
+_CACHE_HIT = "/jax/compilation_cache/cache_hits"  # JAX's monitoring event of a persistent-cache hit
+_HITS = threading.local()  # this thread's hits while it compiles an export (:func:`_compile_afresh`)
+_LISTENING: list = [False]  # whether :func:`_count_hit` listens (once a process)
+_LISTEN = threading.Lock()
 
 
 class Uncacheable(Exception):
@@ -316,7 +326,9 @@ class jit:  # noqa: N801  (named as the function it stands in for)
         specs = [jax.ShapeDtypeStruct(np.shape(x), jax.typeof(x).dtype, weak_type=jax.typeof(x).weak_type) for x in leaves]
         try:  # the export refuses what no stored program may hold (a host callback)
             exported = jax.export.export(jax.jit(flat))(*specs)
-            compiled = jax.jit(exported.call).lower(*specs).compile()
+            compiled, fresh = _compile_afresh(jax.jit(exported.call).lower(*specs))
+            if not fresh:  # its serialisation would not run: use it in this process only
+                return compiled, out_trees[-1]
             executable, in_tree, flat_out_tree = serialize_executable.serialize(compiled)
             blob = pickle.dumps({"executable": executable, "in_tree": in_tree, "flat_out_tree": flat_out_tree,
                                  "out_tree": out_trees[-1], "lapack": b"lapack_" in exported.mlir_module_serialized})
@@ -325,6 +337,41 @@ class jit:  # noqa: N801  (named as the function it stands in for)
         _PROGRAMS[key] = (compiled, out_trees[-1])
         _store(os.path.join(folder, key + ".program"), blob)
         return _PROGRAMS[key]
+
+
+def _compile_afresh(lowered):
+    """``lowered.compile()`` that neither reads nor writes JAX's persistent cache, and whether it
+    did so (False: a hit after all, where the private switch below is gone).
+
+    An executable loaded from that cache serialises without its machine code: a later process that
+    loads the file fails with ``NOT_FOUND: Function ... not found`` (jax 0.10.1; the first call
+    after any edit of the package, which changes every key but few programs, stored such files).
+    :data:`_OWN_KEY` keys the compilation apart from any plain ``jax.jit``, and this thread's
+    ``jax_persistent_cache_min_compile_time_secs`` is infinite meanwhile, so it is never written.
+    """
+    with _LISTEN:
+        if not _LISTENING[0]:
+            jax.monitoring.register_event_listener(_count_hit)
+            _LISTENING[0] = True
+    try:
+        from jax._src import config as jax_config  # private: the thread's own setting
+
+        no_write = jax_config.persistent_cache_min_compile_time_secs(float("inf"))
+    except (ImportError, AttributeError, TypeError):
+        no_write = contextlib.nullcontext()
+    _HITS.count, _HITS.counting = 0, True
+    try:
+        with no_write:
+            compiled = lowered.compile(compiler_options=_OWN_KEY)
+    finally:
+        _HITS.counting = False
+    return compiled, _HITS.count == 0
+
+
+def _count_hit(event: str, **kwargs) -> None:
+    """JAX's monitoring listener: count a persistent-cache hit of a thread in :func:`_compile_afresh`."""
+    if event == _CACHE_HIT and getattr(_HITS, "counting", False):
+        _HITS.count += 1
 
 
 def _initialize_lapack() -> None:

@@ -209,3 +209,41 @@ def test_a_loaded_program_that_calls_lapack_runs_in_a_new_process(tmp_path):
     assert (first["traces"], second["traces"]) == (1, 0)  # the second process loaded it
     assert second["x"] == first["x"]
     np.testing.assert_allclose(first["x"], np.linalg.solve([[4.0, 1, 0], [1, 3, 1], [0, 1, 2]], [1.0, 2, 3]), rtol=1e-14)
+
+
+#: Stores (or loads) a program with JAX's persistent cache on, as ``gdmp`` runs, and prints its value and traces.
+_CACHED = textwrap.dedent("""
+    import json, os, sys
+    import jax, jax.numpy as jnp, numpy as np
+    jax.config.update("jax_enable_x64", True)
+    jax.config.update("jax_compilation_cache_dir", sys.argv[1])
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    from gdmp_jax import programs
+    programs.use_directory(os.path.join(sys.argv[1], "programs"))
+    traces = []
+    def f(x):
+        traces.append(1)
+        return jnp.cumsum(jnp.sin(x) * 2.0) / 3.0
+    y = programs.jit(f)(np.linspace(0.0, 1.0, 7))
+    print(json.dumps({"y": np.asarray(y).tolist(), "traces": len(traces)}))
+""")
+
+
+def test_a_program_exported_again_beside_the_persistent_cache_runs_in_the_next_process(tmp_path):
+    """An executable loaded from JAX's persistent cache serialises without its machine code: when
+    a program was exported again (its file gone, or a key changed by an edit of the package) and its
+    compilation came from the cache, the next process failed with ``NOT_FOUND: Function ... not
+    found``. Exports are compiled afresh (:func:`programs._compile_afresh`)."""
+    def run():
+        done = subprocess.run([sys.executable, "-c", _CACHED, str(tmp_path)], capture_output=True, text=True, timeout=300)
+        assert done.returncode == 0, done.stderr[-2000:]
+        return json.loads(done.stdout.strip().splitlines()[-1])
+
+    first = run()
+    for stored in (tmp_path / "programs").glob("*.program"):
+        stored.unlink()
+    again, loaded = run(), run()
+    assert (first["traces"], again["traces"], loaded["traces"]) == (1, 1, 0)
+    assert first["y"] == again["y"] == loaded["y"]
+    np.testing.assert_allclose(loaded["y"], np.cumsum(np.sin(np.linspace(0.0, 1.0, 7)) * 2.0) / 3.0, rtol=1e-14)
