@@ -9,16 +9,15 @@ set the option in ``XLA_FLAGS``.
 
 from __future__ import annotations
 
-import importlib.metadata
 import os
 
 FUSION_FLAG = "--xla_cpu_use_fusion_emitters=false"
 
 
 def _jaxlib_version() -> tuple[int, int]:
-    try:
-        text = importlib.metadata.version("jaxlib")
-    except importlib.metadata.PackageNotFoundError:
+    try:  # jaxlib's own version module: it starts nothing (importlib.metadata's import alone took 40 ms)
+        from jaxlib.version import __version__ as text
+    except ImportError:
         return (0, 0)
     major, minor = (int("".join(c for c in part if c.isdigit()) or 0) for part in text.split(".")[:2])
     return major, minor

@@ -16,6 +16,10 @@ from gdmp_jax._files import atomic_write
 from gdmp_jax.min_time.limits import CONSTRAINTS
 from gdmp_jax.path import GeometricPath, curve
 
+#: zlib's level for PNG files: Pillow's default (6) took a sixth of a figure's time for files
+#: about 5 % smaller.
+PNG_COMPRESSION = 1
+
 __all__ = ["equal_axes_3d", "plot_spatial_sampling", "plot_spatial_adaptation", "plot_maps",
            "plot_loop_traces", "plot_nyquist", "save_figure", "subplots"]
 
@@ -29,12 +33,16 @@ def subplots(nrows: int = 1, ncols: int = 1, figsize=None, **kwargs):
 def save_figure(fig, filename, dpi: int = 110, tight: bool = True, **savefig) -> str:
     """Lay out ``fig`` (``tight``) and write it to ``filename``, whole or not at all.
 
-    ``savefig`` goes to :meth:`Figure.savefig` (e.g. ``bbox_inches="tight"``). Returns the name.
+    ``savefig`` goes to :meth:`Figure.savefig` (e.g. ``bbox_inches="tight"``). A PNG is
+    compressed at zlib's level 1 (:data:`PNG_COMPRESSION`). Returns the name.
     """
     if tight:
         fig.tight_layout()
+    kind = os.path.splitext(os.fspath(filename))[1].lstrip(".").lower() or "png"
+    if kind == "png":
+        savefig = {"pil_kwargs": {"compress_level": PNG_COMPRESSION}, **savefig}
     with atomic_write(filename, "wb") as fh:
-        fig.savefig(fh, dpi=dpi, format=os.path.splitext(os.fspath(filename))[1].lstrip(".") or "png", **savefig)
+        fig.savefig(fh, dpi=dpi, format=kind, **savefig)
     return str(filename)
 
 

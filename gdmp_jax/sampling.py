@@ -436,16 +436,17 @@ def spatial_sampling(
     raw_t, raw_y = t, y
     if concrete:  # one program for every raw length of a bucket
         t, y = _pad_raw(np.asarray(t), np.asarray(y))
-    y = jnp.asarray(y)
-    dtype = y.dtype if jnp.issubdtype(y.dtype, jnp.floating) else jnp.result_type(float)
+    xp = np if concrete else jnp  # NumPy on the host: jnp.asarray of a NumPy array compiles a program
+    y = xp.asarray(y)
+    dtype = jax.dtypes.canonicalize_dtype(y.dtype if jnp.issubdtype(y.dtype, jnp.floating) else float)
     y = y.astype(dtype)
-    t = jnp.asarray(t, dtype=dtype)
+    t = xp.asarray(t, dtype=dtype)
     batch = y.shape[:-2]
-    delta_shape = np.shape(delta) if concrete else jnp.shape(delta)
-    if len(delta_shape) > len(batch) or jnp.broadcast_shapes(delta_shape, batch) != batch:
+    delta_shape = np.shape(delta)
+    if len(delta_shape) > len(batch) or np.broadcast_shapes(delta_shape, batch) != batch:
         raise ValueError(f"delta must be a scalar or of the batch shape {batch} of y, got shape {delta_shape}")
-    delta = jnp.broadcast_to(jnp.asarray(delta, dtype=dtype), batch)
-    scale = jnp.asarray(rotation_scale, dtype) if rotation_scale > 0 else None
+    delta = xp.broadcast_to(xp.asarray(delta, dtype=dtype), batch)
+    scale = xp.asarray(rotation_scale, dtype) if rotation_scale > 0 else None
     early_exit = concrete if early_exit is None else bool(early_exit)
     result = _sampling(t, y, delta, scale, capacity, p, quaternion, append_last, early_exit)
 

@@ -94,7 +94,7 @@ def spatial_adaptation(
     check_scaling(path, path.start, goal)  # the program's scaling cannot raise: checked here
     check_scaling(path, start, path.goal)
     (original, new_goal, new_start, avoided), obstacles, deviations = _scenarios(path, phase, start, goal)
-    centre, radius = np.asarray(obstacles.centres[0]), float(obstacles.radii[0])  # host-side metrics: NumPy
+    centre, radius = np.asarray(obstacles.centres)[0], float(np.asarray(obstacles.radii)[0])  # host-side metrics: NumPy
     clearance = np.linalg.norm(np.asarray(avoided.y) - centre, axis=-1) - radius
     deviations = np.asarray(deviations)
     metrics = {

@@ -21,7 +21,6 @@ import itertools
 from typing import Mapping
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from gdmp_jax._files import atomic_write
@@ -174,7 +173,7 @@ def margin_map(grid: Mapping[str, object]) -> dict:
     if missing:
         raise ValueError(f"margin_map needs values for {missing}")
     axes, flat, shape = _flat_grid({k: grid[k] for k in needed})
-    r = margins(*(jnp.asarray(flat[k]) for k in needed))
+    r = margins(*(np.asarray(flat[k]) for k in needed))  # NumPy: jnp.asarray would compile a program
     return {"axes": axes, **{name: np.asarray(getattr(r, name)).reshape(shape) for name in r._fields}}
 
 

@@ -48,9 +48,10 @@ def _min_time(model, planned, out_dir, figures) -> dict:
     figures.draw("plot_phase_profiles", {"demonstration": (original.t, original.s), "min-time (24) + (26)": (result.t, result.s)},
                  os.path.join(out_dir, "min_time_phase.png"))
     figures.draw("plot_constraint_ratios", result, os.path.join(out_dir, "min_time_ratios.png"))
-    T_demo = float(original.t[-1] - original.t[0])
+    t = np.asarray(original.t)
+    T_demo = float(t[-1] - t[0])
     return {**plan_json(result), "T_demonstration": T_demo, "reduction": 1 - float(result.T_f) / T_demo,
-            "replay_goal_error_m": float(np.linalg.norm(np.asarray(replay.y[-1]) - np.asarray(model.path.goal)))}
+            "replay_goal_error_m": float(np.linalg.norm(np.asarray(replay.y)[-1] - np.asarray(model.path.goal)))}
 
 
 def _in_background(fn, *args) -> Future:

@@ -145,17 +145,21 @@ def loop_params(
     for name, value in (*scalars.items(), ("target", target), ("seed", seed)):
         if _validation.not_a_number(value):
             raise ValueError(f"{name} must be numeric (real), got {value!r}")
-    target = jnp.asarray(target, dtype=path.weights.dtype)
-    shape = jnp.broadcast_shapes(*(jnp.shape(v) for v in scalars.values()), jnp.shape(seed), target.shape[:-1])
-    v = {k: jnp.broadcast_to(jnp.asarray(x, dtype=path.weights.dtype), shape) for k, x in scalars.items()}
-    return LoopParams(
+    concrete = _validation.is_concrete(target, seed, *scalars.values())
+    xp = np if concrete else jnp  # NumPy on the host: each eager JAX conversion compiles a program
+    dtype = path.weights.dtype
+    target = xp.asarray(target, dtype=dtype)
+    shape = np.broadcast_shapes(*(np.shape(v) for v in scalars.values()), np.shape(seed), target.shape[:-1])
+    v = {k: xp.broadcast_to(xp.asarray(x, dtype=dtype), shape) for k, x in scalars.items()}
+    params = LoopParams(
         admittance=Admittance(m=v["m"], b=v["b"]),
         robot=RobotParams(t0=v["t0"], tau=v["tau"]),
         human=Human(k_h=v["k_h"], b_h=v["b_h"], tremor=v["tremor"], wander=v["wander"],
-                    seed=jnp.broadcast_to(jnp.asarray(seed, dtype=jnp.int32), shape)),
-        task=TaskParams(target=jnp.broadcast_to(target, shape + (3,)), speed=v["speed"], s_start=v["s_start"],
+                    seed=xp.broadcast_to(xp.asarray(seed, dtype=xp.int32), shape)),
+        task=TaskParams(target=xp.broadcast_to(target, shape + (3,)), speed=v["speed"], s_start=v["s_start"],
                         s_stop=v["s_stop"], s_turn=v["s_turn"]),
     )
+    return jax.device_put(params) if concrete else params
 
 
 def validate_params(params: LoopParams, config: LoopConfig) -> None:

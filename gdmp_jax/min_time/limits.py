@@ -91,7 +91,7 @@ def limits(sdot=np.inf, sddot=np.inf, sdddot=np.inf, task_v=np.inf, task_a=np.in
         values[name] = arr
     if all(np.all(np.isinf(v)) for v in values.values()):
         raise ValueError("no finite limit given: the minimum time is 0 (set at least one of the limits)")
-    return Limits(**{name: jnp.asarray(v) for name, v in values.items()})
+    return Limits(**{name: jax.device_put(v) for name, v in values.items()})  # jnp.asarray would compile a program
 
 
 def check_problem(path, lim: Limits, joint_path, degree: int | None, concrete: bool) -> int:

@@ -85,7 +85,7 @@ def _speed_band(path: GeometricPath, position: SpatialSamples, orientation, rota
     ``sqrt(||y*'||^2 + l^2 ||omega*(s)||^2)`` for ``rotation_scale = l > 0`` (1 for an exact arc length)."""
     if rotation_scale == 0:
         quality = fit_quality(path, position)
-        return float(np.min(quality.speed_min)), float(np.max(quality.speed_max))
+        return float(np.min(np.asarray(quality.speed_min))), float(np.max(np.asarray(quality.speed_max)))
     s = position.s[: int(position.count)]
     speed2 = np.sum(np.asarray(evaluate(path, s, order=1)[1]) ** 2, axis=-1)
     speed2 += rotation_scale**2 * np.sum(np.asarray(evaluate_orientation(orientation, s)[1]) ** 2, axis=-1)

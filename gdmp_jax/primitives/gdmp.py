@@ -46,7 +46,7 @@ from gdmp_jax.primitives._gdmp_model import (
 from gdmp_jax.primitives._gdmp_skill import condition_skill, fit_skill, sample_skill, skill_model, via_distances
 from gdmp_jax.primitives._rollout import rollout as primitive_rollout
 from gdmp_jax.primitives.timing import tabulated
-from gdmp_jax.scaling import Gains, default_gains, scaled_path, scaling
+from gdmp_jax.scaling import Gains, check_scaling, default_gains, scaled_path, scaling
 
 __all__ = [
     "GDMPModel",
@@ -103,7 +103,8 @@ def path_task(path: GeometricPath) -> Task:
 
 def check_path_task(path: GeometricPath, task: Task) -> None:
     """Host-side check that ``eta`` is defined (raises ``ValueError``; skipped under ``jit``)."""
-    scaling(path, task.start, task.goal)
+    if _validation.is_concrete(path.start, path.goal, task.start, task.goal):
+        check_scaling(path, task.start, task.goal)
 
 
 def stretched_law(t_demo, x_demo, duration_demo, dt, duration=None, settle: float = 0.0, dtype=None):
@@ -309,6 +310,14 @@ def obstacle_acceleration(obstacles: SphereObstacles | None, y) -> jax.Array:
     return jnp.sum(magnitude[:, None] * direction, axis=0)
 
 
+def _step(t):
+    """The step ``t[1] - t[0]`` of a uniform time grid ``t`` (n,): on the host when concrete (no
+    eager JAX operation, each of which compiles a program of its own on its first call)."""
+    if _validation.is_concrete(t):
+        t = np.asarray(t)
+    return t[1] - t[0]
+
+
 def rollout(path: GeometricPath, phase: Phase, start=None, goal=None, *, gains: Gains | None = None,
             obstacles: SphereObstacles | None = None, external=None, method="rk4", final_only: bool = False,
             unroll: int = 1) -> Trajectory:
@@ -339,7 +348,7 @@ def rollout(path: GeometricPath, phase: Phase, start=None, goal=None, *, gains: 
     coupling = None if obstacles is None else (lambda y: obstacle_acceleration(obstacles, y))
     traj = primitive_rollout(
         path_primitive(gains), path, tabulated(phase.s, phase.sdot, phase.sddot),
-        phase.s.shape[-1], phase.t[1] - phase.t[0], task, force=external, coupling=coupling, method=method,
+        phase.s.shape[-1], _step(phase.t), task, force=external, coupling=coupling, method=method,
         final_only=final_only, unroll=unroll,
     )
     return traj._replace(t=phase.t[-1:] if final_only else phase.t)
