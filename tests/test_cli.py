@@ -162,8 +162,10 @@ def test_plan_bad_input(tmp_path, insertion_model, capsys, extra, match):
 
 
 def test_a_second_call_loads_its_programs_from_the_persistent_cache(tmp_path, insertion_demo):
-    """``GDMP_CACHE_DIR`` receives the compiled programs of a first call, a second call gives the
-    same output from them, and ``--no-cache`` writes none."""
+    """``GDMP_CACHE_DIR`` receives the stored programs of a first call, a second call gives the
+    same output from them, and ``--no-cache`` writes none. JAX's persistent cache there holds only
+    what is not stored: nothing for ``gdmp sample`` (its export compilations are never written,
+    ``programs._compile_afresh``, and it runs no eager operation)."""
     demo = tmp_path / "demo.csv"
     np.savetxt(demo, np.column_stack([insertion_demo.t, insertion_demo.y]), delimiter=",", header="t,x,y,z", comments="")
     env = {k: v for k, v in os.environ.items() if k != "GDMP_NO_CACHE"}
@@ -174,8 +176,7 @@ def test_a_second_call_loads_its_programs_from_the_persistent_cache(tmp_path, in
         assert done.returncode == 0, done.stderr[-2000:]
 
     sample(tmp_path / "a.csv", tmp_path / "cache")
-    entries = set(os.listdir(tmp_path / "cache"))
-    assert len(entries - {"programs"}) >= 1 and "programs" in entries, entries  # compiled and exported programs
+    assert set(os.listdir(tmp_path / "cache")) == {"programs"}
     assert any(name.endswith(".program") for name in os.listdir(tmp_path / "cache" / "programs"))
     sample(tmp_path / "b.csv", tmp_path / "cache")
     assert (tmp_path / "a.csv").read_bytes() == (tmp_path / "b.csv").read_bytes()
