@@ -71,7 +71,11 @@ def phase_state(x, xdot=0.0, xddot=0.0, tau=1.0, tau_dot=0.0) -> PhaseState:
     """A :class:`PhaseState` with every field an array of ``x``'s dtype."""
     x = jnp.asarray(x)
     dtype = x.dtype if jnp.issubdtype(x.dtype, jnp.floating) else None
-    return PhaseState(*(jnp.asarray(v, dtype) for v in (x, xdot, xddot, tau, tau_dot)))
+
+    def cast(v):  # a Python number on the host: jnp.asarray would compile a conversion outside a trace
+        return np.asarray(v, dtype) if dtype is not None and isinstance(v, (int, float)) else jnp.asarray(v, dtype)
+
+    return PhaseState(*(cast(v) for v in (x, xdot, xddot, tau, tau_dot)))
 
 
 class Reference(NamedTuple):
