@@ -63,6 +63,10 @@ __all__ = ["JerkSolution", "check_end_speeds", "check_end_states", "check_interv
 
 #: The most interior-point iterations (8-25 are taken on the tested problems; see docs/min-time.md).
 ITERATIONS = 100
+#: Unrolling of the start's second-order scans (:func:`~gdmp_jax.min_time.topp.topp`'s default 8):
+#: not unrolled, ``gdmp demo``'s solver has 15 % fewer HLO instructions (7,608), compiles and
+#: loads faster, runs no slower, and gives the same ``T_f`` bit for bit.
+START_UNROLL = 1
 #: An end acceleration ``a`` enters the start as the bump ``a t^2 / 2 (1 - t / tau)^3`` over
 #: ``tau = BUMP |a| / sdddot_max`` (at least four intervals): its jerk is at most ``9 |a| / tau``,
 #: half the limit (:func:`_bump`).
@@ -191,7 +195,7 @@ def _moving_start(problem: rows_.Problem, active, N: int, n_topp: int, margin: f
         return jnp.where((V0 > 0) & (s < reach[0]), V0**2, jnp.where((V1 > 0) & (s > s_f - reach[1]), V1**2, jnp.inf))
 
     scaled = topp(problem.path, problem.lim, problem.eta, joints, n_topp, second, x_cap=cap, sdot_start=V0,
-                  sdot_end=V1)
+                  sdot_end=V1, unroll=START_UNROLL)
     rate = [jnp.where(v > 0, 1 / m, 1 / margin) for v in (v0, v1)]  # a resting end is slowed as the middle
     c, h = _averaged(scaled, s_f, N, width, (V0, V1), (rate[0], rate[1], margin))
     if problem.accels is not None:
@@ -209,7 +213,8 @@ def _start(problem: rows_.Problem, active, N: int, n_topp: int, margin: float = 
     second = tuple(name for name in active if name != "sdddot")
     joints = problem.joint_path if ("joint_v" in active or "joint_a" in active) else None
     v0, v1 = (jnp.asarray(v, problem.path.weights.dtype) for v in problem.ends)
-    solution = topp(problem.path, problem.lim, problem.eta, joints, n_topp, second, sdot_start=v0, sdot_end=v1)
+    solution = topp(problem.path, problem.lim, problem.eta, joints, n_topp, second, sdot_start=v0, sdot_end=v1,
+                    unroll=START_UNROLL)
     jerk = problem.lim.sdddot if "sdddot" in active else jnp.inf
     width = jnp.where(jnp.isfinite(jerk), 2 * jnp.max(jnp.abs(solution.u)) / jerk, 0.0)
     width = jnp.maximum(width, solution.T_f / N)
