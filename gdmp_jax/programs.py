@@ -48,7 +48,7 @@ import jax
 import numpy as np
 from jax.experimental import serialize_executable
 
-__all__ = ["jit", "use_directory", "directory", "describe"]
+__all__ = ["jit", "use_directory", "directory", "describe", "cpu_options"]
 
 _DIRECTORY: list = [None]  # the folder of :func:`use_directory` (a list: no ``global`` statement)
 _ADDRESS = re.compile(r" at 0x[0-9a-fA-F]+")
@@ -57,6 +57,7 @@ _PACKAGE = os.path.dirname(os.path.abspath(__file__))
 _PROGRAMS: dict = {}  # key -> (compiled executable, output tree) loaded or made in this process
 _JITTED: collections.OrderedDict = collections.OrderedDict()  # description -> its plain jax.jit (:meth:`jit._plain`)
 _JITTED_KEPT = 64  # the most recent descriptions kept
+_CPU_OPTIONS: list = [{}]  # the XLA options of :func:`cpu_options` (a list: no ``global`` statement)
 #: A compiler option at its default value: it gives an export's compilation a persistent-cache key
 #: of its own, which :func:`_compile_afresh` never writes, so that no compilation finds it there.
 _OWN_KEY = {"xla_dump_large_constants": False}
@@ -176,7 +177,7 @@ def _versions(package_root: str) -> str:
                 with open(os.path.join(folder, file), "rb") as fh:
                     digest.update(file.encode() + b"\0" + fh.read())
     versions = []
-    for package in ("jax", "jaxlib", "numpy", "mujoco", "mujoco-mjx"):
+    for package in ("jax", "jaxlib", "numpy", "mujoco", "mujoco-core", "mujoco-mjx"):  # mujoco 4: mujoco-core
         try:
             versions.append(f"{package}={importlib.metadata.version(package)}")
         except importlib.metadata.PackageNotFoundError:
@@ -244,19 +245,22 @@ class jit:  # noqa: N801  (named as the function it stands in for)
         return self._identity_text or None
 
     def _plain(self):
-        """The plain ``jax.jit``, one per description in the process: a function built anew for
-        each call (a rollout's, of the primitive and the timing law it is given) compiles once for
-        every call that describes it alike, not on every call."""
-        if self._jitted is None:
+        """The plain ``jax.jit``, one per description and :func:`cpu_options` in the process: a
+        function built anew for each call (a rollout's, of the primitive and the timing law it is
+        given) compiles once for every call that describes it alike, not on every call."""
+        options = _options()
+        if self._jitted is None or self._jitted[0] != options:
             identity = self._identity()
-            self._jitted = _JITTED.get(identity) if identity else None
-            if self._jitted is None:
-                self._jitted = jax.jit(self._fun, static_argnames=self._static)
-                if identity:
-                    _JITTED[identity] = self._jitted
+            described = identity + "\n" + repr(options) if identity else None
+            jitted = _JITTED.get(described) if described else None
+            if jitted is None:
+                jitted = jax.jit(self._fun, static_argnames=self._static, compiler_options=options or None)
+                if described:
+                    _JITTED[described] = jitted
                     while len(_JITTED) > _JITTED_KEPT:
                         _JITTED.popitem(last=False)
-        return self._jitted
+            self._jitted = (options, jitted)
+        return self._jitted[1]
 
     def __call__(self, *args, **kwargs):
         if not hasattr(self, "_fun"):  # ``@jit(static_argnames=...)``: the decorator's call
@@ -292,7 +296,7 @@ class jit:  # noqa: N801  (named as the function it stands in for)
         if identity is None:
             raise Uncacheable("the function or its constants")
         avals = ",".join(str(jax.typeof(x)) for x in leaves)
-        text = "\n".join([_environment(), identity, describe(static), _checked(str(tree)), avals])
+        text = "\n".join([_environment(), identity, describe(static), _checked(str(tree)), avals, repr(_options())])
         return hashlib.sha256(text.encode()).hexdigest()
 
     def _load(self, folder: str, key: str):
@@ -326,7 +330,7 @@ class jit:  # noqa: N801  (named as the function it stands in for)
         specs = [jax.ShapeDtypeStruct(np.shape(x), jax.typeof(x).dtype, weak_type=jax.typeof(x).weak_type) for x in leaves]
         try:  # the export refuses what no stored program may hold (a host callback)
             exported = jax.export.export(jax.jit(flat))(*specs)
-            compiled, fresh = _compile_afresh(jax.jit(exported.call).lower(*specs))
+            compiled, fresh = _compile_afresh(jax.jit(exported.call).lower(*specs), _options())
             if not fresh:  # its serialisation would not run: use it in this process only
                 return compiled, out_trees[-1]
             executable, in_tree, flat_out_tree = serialize_executable.serialize(compiled)
@@ -339,9 +343,9 @@ class jit:  # noqa: N801  (named as the function it stands in for)
         return _PROGRAMS[key]
 
 
-def _compile_afresh(lowered):
-    """``lowered.compile()`` that neither reads nor writes JAX's persistent cache, and whether it
-    did so (False: a hit after all, where the private switch below is gone).
+def _compile_afresh(lowered, options: dict):
+    """``lowered.compile()`` with the XLA ``options`` that neither reads nor writes JAX's persistent
+    cache, and whether it did so (False: a hit after all, where the private switch below is gone).
 
     An executable loaded from that cache serialises without its machine code: a later process that
     loads the file fails with ``NOT_FOUND: Function ... not found`` (jax 0.10.1; the first call
@@ -362,10 +366,44 @@ def _compile_afresh(lowered):
     _HITS.count, _HITS.counting = 0, True
     try:
         with no_write:
-            compiled = lowered.compile(compiler_options=_OWN_KEY)
+            compiled = lowered.compile(compiler_options={**_OWN_KEY, **options})
     finally:
         _HITS.counting = False
     return compiled, _HITS.count == 0
+
+
+@contextlib.contextmanager
+def cpu_options(options: Mapping[str, object]):
+    """Compile the programs of :func:`jit` that run on the CPU with the XLA compiler ``options``
+    while the block runs (in every thread), stored or not; an entry point's setting for its
+    process (``gdmp``: :data:`gdmp_jax.cli.CPU_OPTIONS`), the library sets none. The options are
+    part of a program's key, and the previous ones come back after the block.
+    """
+    previous = _CPU_OPTIONS[0]
+    _CPU_OPTIONS[0] = dict(options)
+    try:
+        yield
+    finally:
+        _CPU_OPTIONS[0] = previous
+
+
+def _options() -> dict:
+    """The XLA options of :func:`cpu_options` for a program called now: none under a trace (the
+    outer program's hold there, and JAX refuses them on a nested ``jit``) or off the CPU."""
+    if not _CPU_OPTIONS[0] or not _top_level():
+        return {}
+    return _CPU_OPTIONS[0] if jax.local_devices()[0].platform == "cpu" else {}
+
+
+def _top_level() -> bool:
+    """Whether no trace is running (a private function of JAX: where it is gone, False, and
+    :func:`cpu_options` has no effect)."""
+    try:
+        from jax._src import core
+
+        return bool(core.trace_state_clean())
+    except (ImportError, AttributeError):
+        return False
 
 
 def _count_hit(event: str, **kwargs) -> None:

@@ -30,15 +30,22 @@ import warnings
 
 import numpy as np
 
+from gdmp_jax import programs
 from gdmp_jax._files import json_text
 from gdmp_jax.cli import demo, fit, margin, plan, reproduce, sample, sweep, tune
 from gdmp_jax.cli._common import SUMMARY_LINES, check_paths, summary_lines, use_compilation_cache, writes_stdout
 from gdmp_jax.cli._common import write_csv as _write_csv  # noqa: F401  (its old import path)
 
-__all__ = ["COMMANDS", "main", "console"]
+__all__ = ["COMMANDS", "CPU_OPTIONS", "main", "console"]
 
 #: The subcommands, in the order ``gdmp --help`` lists them.
 COMMANDS = (demo, sample, fit, plan, reproduce, margin, sweep, tune)
+#: XLA's options for the library's programs on the CPU (:func:`gdmp_jax.programs.cpu_options`):
+#: LLVM's optimisation level 1 instead of 3. A call's time is mostly compiling and loading, and
+#: at level 1 ``gdmp demo``'s first call took a fifth less CPU, its second a sixth less (smaller
+#: executables load faster), while a 900-loop sweep and an MJX Panda sweep ran no slower (docs/cli.md).
+#: Results differ from level 3's in the last bits (1e-15 relative).
+CPU_OPTIONS = {"xla_backend_optimization_level": 1}
 
 
 class _UsageError(ValueError):
@@ -151,7 +158,8 @@ def _run(args) -> dict:
 def main(argv=None) -> int:
     """Entry point of the ``gdmp`` console script; returns the exit code.
 
-    Turns on float64 in JAX (``jax_enable_x64``) and the persistent compilation cache, and
+    Turns on float64 in JAX (``jax_enable_x64``) and the persistent compilation cache, compiles
+    the library's programs on the CPU with :data:`CPU_OPTIONS` while the command runs, and
     handles SIGTERM while a command runs, as an entry point may. JAX's and XLA's logs are kept to
     critical messages (``jax_logging_level``, unless ``$JAX_LOGGING_LEVEL`` is set): jaxlib 0.10
     logs an error line for every program the cache loads (a spurious mismatch of CPU tuning
@@ -167,7 +175,8 @@ def main(argv=None) -> int:
         try:
             args = _parser().parse_args(argv)
             use_compilation_cache(not args.no_cache)
-            result = _run(args)
+            with programs.cpu_options(CPU_OPTIONS):
+                result = _run(args)
         except (ValueError, OSError) as exc:
             print(f"gdmp: error: {exc}", file=sys.stderr)
             return 2
