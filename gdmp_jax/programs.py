@@ -19,7 +19,8 @@ compilation cache; ``--no-cache`` keeps both off).
 A stored program is found by a SHA-256 key of everything its trace depends on: the function's
 module and name; the bytes of every file of this package; the versions of jax, jaxlib, numpy and
 mujoco; ``jax_enable_x64`` and the default matmul precision; the backend, its device kind and,
-the executable being machine code, the host's processor (:func:`_processor`); the static
+the executable being machine code, the host's processor (:func:`_processor`); the XLA options
+of :func:`cpu_options` (an entry point's: ``gdmp`` compiles at LLVM's level 1); the static
 arguments' values; the array arguments' tree structure, shapes, dtypes and weak types; and, for
 a closure, the values it closes over (:func:`describe`: arrays by their bytes, functions by
 their module, name and closure). A value that cannot be described so (an object known only by
@@ -332,7 +333,8 @@ class jit:  # noqa: N801  (named as the function it stands in for)
             exported = jax.export.export(jax.jit(flat))(*specs)
             compiled, fresh = _compile_afresh(jax.jit(exported.call).lower(*specs), _options())
             if not fresh:  # its serialisation would not run: use it in this process only
-                return compiled, out_trees[-1]
+                _PROGRAMS[key] = (compiled, out_trees[-1])
+                return _PROGRAMS[key]
             executable, in_tree, flat_out_tree = serialize_executable.serialize(compiled)
             blob = pickle.dumps({"executable": executable, "in_tree": in_tree, "flat_out_tree": flat_out_tree,
                                  "out_tree": out_trees[-1], "lapack": b"lapack_" in exported.mlir_module_serialized})

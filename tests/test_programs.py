@@ -247,3 +247,38 @@ def test_a_program_exported_again_beside_the_persistent_cache_runs_in_the_next_p
     assert (first["traces"], again["traces"], loaded["traces"]) == (1, 1, 0)
     assert first["y"] == again["y"] == loaded["y"]
     np.testing.assert_allclose(loaded["y"], np.cumsum(np.sin(np.linspace(0.0, 1.0, 7)) * 2.0) / 3.0, rtol=1e-14)
+
+
+def test_cpu_options_key_the_program_hold_for_plain_calls_and_come_back(folder):
+    """:func:`programs.cpu_options` compiles the stored and the plain program alike (the same bits,
+    which the command line's ``--no-cache`` comparison relies on), keys the stored one apart, is
+    left out under a trace (JAX refuses options on a nested ``jit``) and ends with its block."""
+    x, y = np.linspace(0.0, 1.0, 5), np.float64(0.5)
+    f, _ = _counted()
+    plain_default = f(x, y)
+    with programs.cpu_options({"xla_backend_optimization_level": 1}):
+        assert programs._options() == {"xla_backend_optimization_level": 1}
+        stored = f(x, y)
+        nested = jax.jit(lambda a: f(a, y)["sum"])(x)  # f under a trace: no options on its jit
+        programs.use_directory(None)
+        plain = f(x, y)
+        programs.use_directory(str(folder))
+    assert programs._options() == {}
+    assert len(list(folder.glob("*.program"))) == 2  # one key per options
+    for k in stored:
+        np.testing.assert_array_equal(np.asarray(stored[k]), np.asarray(plain[k]))
+        np.testing.assert_allclose(np.asarray(stored[k]), np.asarray(plain_default[k]), rtol=1e-15)
+    np.testing.assert_allclose(np.asarray(nested), np.asarray(stored["sum"]), rtol=1e-15)
+
+
+def test_an_export_compiled_from_the_cache_is_used_but_not_stored(folder, monkeypatch):
+    """Where a compilation came from the persistent cache after all (:func:`programs._compile_afresh`
+    says so), the program serves this process and no file is written (it would not run in the next)."""
+    compile_afresh = programs._compile_afresh
+    monkeypatch.setattr(programs, "_compile_afresh", lambda lowered, options: (compile_afresh(lowered, options)[0], False))
+    f, traces = _counted()
+    x, y = np.linspace(0.0, 1.0, 5), np.float64(0.5)
+    first, again = f(x, y), f(x, y)
+    assert list(folder.glob("*.program")) == [] and len(traces) == 1  # kept in the process, not traced again
+    np.testing.assert_array_equal(np.asarray(first["power"]), np.asarray(again["power"]))
+    np.testing.assert_array_equal(np.asarray(first["power"]), np.asarray(x) ** 3)
