@@ -117,9 +117,9 @@ def _run(args, figures) -> dict:
     coarse = spatial_sampling(demo.t, demo.y, 4 * args.delta, capacity=int(model.samples.s.shape[-1]))
     figures.draw("plot_spatial_sampling", demo.t, demo.y, model.samples, curve(model.path),
                  os.path.join(args.out, "spatial_sampling.png"), coarse)
-    comanipulation = _comanipulation(model.path, args.out, figures)  # short to compute: drawn while the next one computes
-    adaptation = spatial_adaptation(model)
+    adaptation = spatial_adaptation(model)  # the costliest figure (three 3-D panels), queued first
     figures.draw("plot_spatial_adaptation", adaptation, os.path.join(args.out, "spatial_adaptation.png"))
+    comanipulation = _comanipulation(model.path, args.out, figures)
     min_time = _min_time(model, planned.result(), args.out, figures)
     summary = {
         "demo": {"kind": args.kind, "samples": int(demo.t.shape[0]), "duration_s": float(demo.t[-1])},
