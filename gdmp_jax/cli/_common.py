@@ -11,7 +11,7 @@ import numpy as np
 from gdmp_jax._files import STDOUT, atomic_write, check_output, check_output_folder
 
 __all__ = ["DEMO_HELP", "SUMMARY_LINES", "add_topic", "cache_dir", "check_paths", "writes_stdout", "check_stop_at", "format_value", "subcommand", "summary_lines",
-           "task_path", "unlimited", "use_compilation_cache", "write_csv"]
+           "task_path", "unlimited", "use_compilation_cache", "write_csv", "TRAJECTORY_HEADER", "trajectory_columns"]
 
 #: The most lines of the human summary a command prints.
 SUMMARY_LINES = 40
@@ -96,6 +96,16 @@ def add_topic(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--topic", metavar="TOPIC",
                         help="the topic of a ROS 2 bag demonstration: geometry_msgs PoseStamped or TransformStamped, "
                              "or the Panda's sensor_msgs JointState (forward kinematics to the TCP)")
+
+
+#: The columns of a trajectory's CSV: time, position, velocity, acceleration.
+TRAJECTORY_HEADER = ("t", "x", "y", "z", "vx", "vy", "vz", "ax", "ay", "az")
+
+
+def trajectory_columns(traj) -> list:
+    """The columns of :data:`TRAJECTORY_HEADER` of a trajectory (``t (n,)``, ``y``, ``ydot``,
+    ``yddot (n, 3)``) as NumPy arrays."""
+    return [np.asarray(traj.t), *np.asarray(traj.y).T, *np.asarray(traj.ydot).T, *np.asarray(traj.yddot).T]
 
 
 def write_csv(filename, header, columns) -> None:

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from gdmp_jax.cli._common import write_csv
+from gdmp_jax.cli._common import TRAJECTORY_HEADER, trajectory_columns, write_csv
 
 __all__ = ["MAX_DRAWS", "add_skill_flags", "uses_skill", "run_skill"]
 
@@ -71,14 +71,13 @@ def run_skill(args, method: str, params, clock: dict) -> dict:
     for k, model in enumerate(models):
         traj = reproduce(get("gdmp"), model, args.start, args.goal, **clock)
         y = np.asarray(traj.y)
-        cols = [traj.t, *y.T, *np.asarray(traj.ydot).T, *np.asarray(traj.yddot).T]
+        cols = trajectory_columns(traj)
         rows.append(np.column_stack(([np.full(y.shape[0], k)] if args.sample is not None else []) + cols))
         if len(via):
             a, b = via_distances(model, y, via[:, 0], via[:, 1:])
             on_path.append(float(np.max(a)))
             closest.append(float(np.max(b)))
-    header = ["t", "x", "y", "z", "vx", "vy", "vz", "ax", "ay", "az"]
-    header = (["sample"] if args.sample is not None else []) + header
+    header = (["sample"] if args.sample is not None else []) + list(TRAJECTORY_HEADER)
     table = np.concatenate(rows)
     write_csv(args.output, header, table.T)
     return {"output": args.output, "method": method, "steps": int(rows[0].shape[0]),

@@ -5,7 +5,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from gdmp_jax.cli._common import subcommand, write_csv
+from gdmp_jax.cli._common import (
+    TRAJECTORY_HEADER,
+    subcommand,
+    trajectory_columns,
+    write_csv,
+)
 from gdmp_jax.cli._skill import add_skill_flags, run_skill, uses_skill
 
 
@@ -65,8 +70,7 @@ def run(args) -> dict:
             raise ValueError("--via and --sample write a CSV, not a ROS 2 bag")
         return run_skill(args, method, params, clock)
     traj = reproduce(get(method), params, args.start, args.goal, **clock)
-    header = ["t", "x", "y", "z", "vx", "vy", "vz", "ax", "ay", "az"]
-    cols = [traj.t, *np.asarray(traj.y).T, *np.asarray(traj.ydot).T, *np.asarray(traj.yddot).T]
+    header, cols = list(TRAJECTORY_HEADER), trajectory_columns(traj)
     if oriented:
         names, values = _orientation_columns(params, args.start_quat, args.goal_quat, clock)
         header, cols = header[:4] + names + header[4:], cols[:4] + values + cols[4:]
