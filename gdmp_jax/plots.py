@@ -129,7 +129,9 @@ def plot_spatial_adaptation(adaptation, filename) -> str:
         ax.set(title=title, xlabel="x [m]", ylabel="y [m]", zlabel="z [m]")
         equal_axes_3d(ax, np.concatenate([orig, np.asarray(traj.y)]))
         ax.legend(fontsize=7)
-    return save_figure(fig, filename)
+    # fixed margins: tight_layout cut the 3-D panels' titles off, and was 30-45 % of the figure's time
+    fig.subplots_adjust(left=0.01, right=0.98, bottom=0.04, top=0.93, wspace=0.06)
+    return save_figure(fig, filename, tight=False)
 
 
 def plot_maps(result: dict, metric: str, filename, overlay: dict | None = None, title: str | None = None, cmap="viridis") -> str:
