@@ -10,7 +10,8 @@ of each call includes the interpreter, the imports (timed alone as ``import``), 
 or the cache's loading, the run and the writing; its CPU time (user and system, the figure
 workers included) over the cores is the least wall time any overlap of its work could give.
 The reference in the same process is the ``--no-cache`` call, which compiles every time (what every call cost before the cache):
-``second_over_no_cache`` is the ratio. Writes ``bench_cli.json``.
+``second_over_no_cache`` is the ratio. Last, the warm in-process fit of the ``--samples``-point
+demonstration (``warm_fit``: best and median of 20, the issue's target 50 ms). Writes ``bench_cli.json``.
 """
 
 from __future__ import annotations
@@ -66,6 +67,25 @@ def _import_time() -> float:
     return time.perf_counter() - start
 
 
+def _warm_fit(path: str, repeat: int = 20) -> dict:
+    """Best and median [ms] of ``repeat`` warm fits of the demonstration file ``path`` in this
+    process (``fit_model``: spatial sampling, path fit, quality; the first call compiles)."""
+    import jax
+
+    from gdmp_jax.primitives.gdmp import fit_model
+
+    jax.config.update("jax_enable_x64", True)
+    table = np.loadtxt(path, delimiter=",", skiprows=1)
+    t, y = table[:, 0], table[:, 1:]
+    jax.block_until_ready(fit_model(t, y, 0.006))
+    times = []
+    for _ in range(repeat):
+        start = time.perf_counter()
+        jax.block_until_ready(fit_model(t, y, 0.006))
+        times.append(1e3 * (time.perf_counter() - start))
+    return {"best_ms": min(times), "median_ms": float(np.median(times)), "samples": len(t)}
+
+
 def _demo_files(folder, samples: int) -> dict:
     """The embedded demonstration and its ``samples``-point version as CSV files, and their models."""
     demo = make_demo("insertion")
@@ -111,8 +131,11 @@ def main() -> None:
                 print(f"{command:>9} {demo:>14}: first {first:6.2f} s (CPU {first_cpu:6.2f} s)  second {second:6.2f} s "
                       f"(CPU {second_cpu:5.2f} s)  no cache {no_cache:6.2f} s  ({no_cache / second:.1f}x)", flush=True)
         imports = min(_import_time() for _ in range(3))
+        warm = _warm_fit(files[f"{args.samples}_samples"]["DEMO"])
     print(f"import gdmp_jax.cli: {imports:.2f} s")
+    print(f"warm in-process fit of {warm['samples']} samples: best {warm['best_ms']:.1f} ms, median {warm['median_ms']:.1f} ms")
     write_json("bench_cli.json", {"samples": {k: v["samples"] for k, v in files.items()}, "import_s": imports,
+                                  "warm_fit": warm,
                                   "cores": os.cpu_count(),
                                   "ml_dtypes": importlib.metadata.version("ml_dtypes"), "commands": rows})
 
