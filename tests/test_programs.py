@@ -236,7 +236,8 @@ def test_a_program_exported_again_beside_the_persistent_cache_runs_in_the_next_p
     compilation came from the cache, the next process failed with ``NOT_FOUND: Function ... not
     found``. Exports are compiled afresh (:func:`programs._compile_afresh`)."""
     def run():
-        done = subprocess.run([sys.executable, "-c", _CACHED, str(tmp_path)], capture_output=True, text=True, timeout=300)
+        done = subprocess.run([sys.executable, "-c", _CACHED, str(tmp_path)], capture_output=True, text=True, timeout=300,
+                              check=False)
         assert done.returncode == 0, done.stderr[-2000:]
         return json.loads(done.stdout.strip().splitlines()[-1])
 
