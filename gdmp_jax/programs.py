@@ -64,8 +64,6 @@ _CPU_OPTIONS: list = [{}]  # the XLA options of :func:`cpu_options` (a list: no 
 _OWN_KEY = {"xla_dump_large_constants": False}
 _CACHE_HIT = "/jax/compilation_cache/cache_hits"  # JAX's monitoring event of a persistent-cache hit
 _HITS = threading.local()  # this thread's hits while it compiles an export (:func:`_compile_afresh`)
-_LISTENING: list = [False]  # whether :func:`_count_hit` listens (once a process)
-_LISTEN = threading.Lock()
 
 
 class Uncacheable(Exception):
@@ -355,10 +353,7 @@ def _compile_afresh(lowered, options: dict):
     :data:`_OWN_KEY` keys the compilation apart from any plain ``jax.jit``, and this thread's
     ``jax_persistent_cache_min_compile_time_secs`` is infinite meanwhile, so it is never written.
     """
-    with _LISTEN:
-        if not _LISTENING[0]:
-            jax.monitoring.register_event_listener(_count_hit)
-            _LISTENING[0] = True
+    _listen()
     try:
         from jax._src import config as jax_config  # private: the thread's own setting
 
@@ -406,6 +401,13 @@ def _top_level() -> bool:
         return bool(core.trace_state_clean())
     except (ImportError, AttributeError):
         return False
+
+
+@functools.cache
+def _listen() -> None:
+    """Register :func:`_count_hit` with JAX's monitoring, once a process (twice at worst, in a race:
+    a hit then counts twice, still not zero)."""
+    jax.monitoring.register_event_listener(_count_hit)
 
 
 def _count_hit(event: str, **kwargs) -> None:
