@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import gc
 import logging
 import os
 import re
@@ -204,7 +205,14 @@ def console() -> None:
     nothing a command needs: its files are written and moved, its figure workers joined. A
     multi-process run first shuts its ``jax.distributed`` client down, as JAX's exit handler
     would. After Ctrl-C or SIGTERM (130, 143) XLA's threads may still be running the interrupted
-    computation, and a teardown under them could crash (a segmentation fault instead of the code)."""
+    computation, and a teardown under them could crash (a segmentation fault instead of the code).
+
+    The objects made so far (JAX's, NumPy's and the package's modules, a few hundred thousand)
+    are first moved out of the garbage collector's reach (``gc.freeze``): they live until the
+    process ends, and every full collection scanned them all again, which took 0.1 s of a
+    ``gdmp demo`` and 0.3 s of each figure worker (:mod:`gdmp_jax.cli._figures` freezes its own
+    after importing matplotlib); what a command makes is collected as before."""
+    gc.freeze()
     code = main()
     if code not in (130, 143):
         import jax

@@ -16,6 +16,7 @@ either way (tested).
 from __future__ import annotations
 
 import contextlib
+import gc
 import multiprocessing
 import os
 import queue
@@ -69,6 +70,7 @@ def _serve(jobs, results) -> None:
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
     import gdmp_jax.plots  # noqa: F401  (matplotlib's import, while the command computes)
 
+    gc.freeze()  # the modules' objects, out of the collector's reach (0.3 s a worker: cli.console)
     parent = os.getppid()
     second = os.fork()
     if second == 0:  # the second watches the first worker, its parent
