@@ -20,7 +20,8 @@ A stored program is found by a SHA-256 key of everything its trace depends on: t
 module and name; the bytes of every file of this package; the versions of jax, jaxlib, numpy and
 mujoco; ``jax_enable_x64`` and the default matmul precision; the backend, its device kind and,
 the executable being machine code, the host's processor (:func:`_processor`); the XLA options
-of :func:`cpu_options` (an entry point's: ``gdmp`` compiles at LLVM's level 1); the static
+of :func:`cpu_options` (an entry point's: ``gdmp`` compiles at LLVM's level 1) and
+``XLA_FLAGS`` (``gdmp`` adds :data:`~gdmp_jax.cli.SIZE_FLAGS` to most commands'); the static
 arguments' values; the array arguments' tree structure, shapes, dtypes and weak types; and, for
 a closure, the values it closes over (:func:`describe`: arrays by their bytes, functions by
 their module, name and closure). A value that cannot be described so (an object known only by
@@ -185,10 +186,18 @@ def _versions(package_root: str) -> str:
 
 
 def _environment() -> str:
-    device = jax.local_devices()[0]
+    device = jax.local_devices()[0]  # the backend has started: it has read XLA_FLAGS
     return (f"{_versions(_PACKAGE)};x64={jax.config.jax_enable_x64};"
             f"precision={jax.config.jax_default_matmul_precision};{device.platform};{device.device_kind};"
-            f"{_processor()}")
+            f"{_processor()};{_xla_flags()}")
+
+
+@functools.cache
+def _xla_flags() -> str:
+    """``XLA_FLAGS`` as the backend read them when it started (before the first key; a change
+    after that has no effect on the compiler, nor on the key): they change the executables
+    (``gdmp``'s :data:`~gdmp_jax.cli.SIZE_FLAGS`)."""
+    return os.environ.get("XLA_FLAGS", "")
 
 
 @functools.cache

@@ -182,3 +182,32 @@ def test_a_second_call_loads_its_programs_from_the_persistent_cache(tmp_path, in
     assert (tmp_path / "a.csv").read_bytes() == (tmp_path / "b.csv").read_bytes()
     sample(tmp_path / "c.csv", tmp_path / "none", "--no-cache")
     assert not (tmp_path / "none").exists() and (tmp_path / "c.csv").read_bytes() == (tmp_path / "a.csv").read_bytes()
+
+
+def test_most_commands_compile_for_size_and_only_before_jax_starts(monkeypatch):
+    """``SIZE_FLAGS`` join ``XLA_FLAGS`` for a command not ``runs_long``, before JAX's backend
+    starts (it reads them then), and never over the user's own backend options."""
+    from jax._src import xla_bridge
+
+    from gdmp_jax import cli
+
+    parser = cli._parser()
+    margin, sweep = parser.parse_args(["margin", "--m", "1", "--b", "10"]), parser.parse_args(["sweep"])
+    user = "--xla_backend_extra_options=xla_cpu_disable_slp_vectorizer"
+    for started, args, flags, expected in [(False, margin, "--x", "--x " + cli.SIZE_FLAGS), (False, sweep, "--x", "--x"),
+                                           (False, margin, user, user), (True, margin, "--x", "--x")]:
+        monkeypatch.setattr(xla_bridge, "backends_are_initialized", lambda started=started: started)
+        monkeypatch.setenv("XLA_FLAGS", flags)
+        cli._compile_for_size(args)
+        assert os.environ["XLA_FLAGS"] == expected
+
+
+def test_a_fresh_command_compiles_for_size_and_keys_its_programs_by_the_flags():
+    """In a new process the flags are set before the backend starts, and the programs' key holds them."""
+    code = ("import gdmp_jax.cli as c; from gdmp_jax import programs; "
+            "c.main(['margin', '--m', '2', '--b', '17', '--no-cache']); print(programs._environment())")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600, check=False)
+    from gdmp_jax import cli
+
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.strip().splitlines()[-1].endswith(cli.SIZE_FLAGS)

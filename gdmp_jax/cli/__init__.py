@@ -37,7 +37,7 @@ from gdmp_jax.cli import demo, fit, margin, plan, reproduce, sample, sweep, tune
 from gdmp_jax.cli._common import SUMMARY_LINES, check_paths, summary_lines, use_compilation_cache, writes_stdout
 from gdmp_jax.cli._common import write_csv as _write_csv  # noqa: F401  (its old import path)
 
-__all__ = ["COMMANDS", "CPU_OPTIONS", "main", "console"]
+__all__ = ["COMMANDS", "CPU_OPTIONS", "SIZE_FLAGS", "main", "console"]
 
 #: The subcommands, in the order ``gdmp --help`` lists them.
 COMMANDS = (demo, sample, fit, plan, reproduce, margin, sweep, tune)
@@ -47,6 +47,15 @@ COMMANDS = (demo, sample, fit, plan, reproduce, margin, sweep, tune)
 #: executables load faster), while a 900-loop sweep and an MJX Panda sweep ran no slower (docs/cli.md).
 #: Results differ from level 3's in the last bits (1e-15 relative).
 CPU_OPTIONS = {"xla_backend_optimization_level": 1}
+#: ``XLA_FLAGS`` of the commands whose time is mostly compiling (all but those declared
+#: ``runs_long``: ``sweep``, ``tune``): LLVM optimises for size, without its loop unroller and SLP
+#: vectorizer. ``gdmp demo``'s first call took 1.2 s less (8.4-8.8 s against 9.2-10.4 s; CPU
+#: 14.3-15.0 s against 15.9-17.9 s), its jerk-limited solver compiled with a third less CPU, its
+#: second call no slower; a 900-loop sweep ran 10-15 % slower, so the sweeps keep XLA's setting
+#: (docs/cli.md). A compiler option of XLA's backend map, which no per-program option can set:
+#: it is read once, when JAX starts its backend, so it is set before, or not at all.
+SIZE_FLAGS = ("--xla_backend_extra_options="
+              "xla_cpu_optimize_for_size,xla_cpu_disable_loop_unrolling,xla_cpu_disable_slp_vectorizer")
 
 
 class _UsageError(ValueError):
@@ -156,12 +165,24 @@ def _run(args) -> dict:
         raise
 
 
+def _compile_for_size(args) -> None:
+    """Add :data:`SIZE_FLAGS` to ``XLA_FLAGS`` for a command not ``runs_long``, unless JAX's
+    backend has started (it has read them then: a command called in a process that has used JAX)
+    or ``XLA_FLAGS`` already sets XLA's backend options (the user's choice stands)."""
+    from jax._src import xla_bridge
+
+    flags = os.environ.get("XLA_FLAGS", "")
+    started = getattr(xla_bridge, "backends_are_initialized", lambda: True)()  # private: assume started if gone
+    if not args.runs_long and not started and "xla_backend_extra_options" not in flags:
+        os.environ["XLA_FLAGS"] = (flags + " " + SIZE_FLAGS).strip()
+
+
 def main(argv=None) -> int:
     """Entry point of the ``gdmp`` console script; returns the exit code.
 
     Turns on float64 in JAX (``jax_enable_x64``) and the persistent compilation cache, compiles
-    the library's programs on the CPU with :data:`CPU_OPTIONS` while the command runs, and
-    handles SIGTERM while a command runs, as an entry point may. JAX's and XLA's logs are kept to
+    the library's programs on the CPU with :data:`CPU_OPTIONS` while the command runs (and for
+    size, :func:`_compile_for_size`), and handles SIGTERM while a command runs, as an entry point may. JAX's and XLA's logs are kept to
     critical messages (``jax_logging_level``, unless ``$JAX_LOGGING_LEVEL`` is set): jaxlib 0.10
     logs an error line for every program the cache loads (a spurious mismatch of CPU tuning
     features), dozens a call.
@@ -175,6 +196,7 @@ def main(argv=None) -> int:
         warnings.showwarning = lambda message, *rest, **kw: print(f"gdmp: warning: {message}", file=sys.stderr)
         try:
             args = _parser().parse_args(argv)
+            _compile_for_size(args)
             use_compilation_cache(not args.no_cache)
             with programs.cpu_options(CPU_OPTIONS):
                 result = _run(args)

@@ -18,7 +18,7 @@ SUMMARY_LINES = 40
 
 
 def subcommand(subparsers, name: str, run, help: str, *, inputs=(), outputs=(), folders=(),
-               binary=()) -> argparse.ArgumentParser:
+               binary=(), runs_long: bool = False) -> argparse.ArgumentParser:
     """Add the subcommand ``name`` to ``subparsers``, with the flags every subcommand takes
     (``--json``, ``--no-cache``).
 
@@ -30,6 +30,8 @@ def subcommand(subparsers, name: str, run, help: str, *, inputs=(), outputs=(), 
         (every path is checked by :func:`check_paths` before the command runs).
     binary : the outputs that are binary (an ``.npz`` model): ``-`` (standard output) names the
         others only.
+    runs_long : whether the command's time is mostly running its programs (a sweep), not
+        compiling them: only the others are compiled for size (:data:`gdmp_jax.cli.SIZE_FLAGS`).
     """
     common = argparse.ArgumentParser(add_help=False)
     common.add_argument("--json", action="store_true", help="print the result as JSON instead of a summary")
@@ -37,7 +39,7 @@ def subcommand(subparsers, name: str, run, help: str, *, inputs=(), outputs=(), 
                         help="do not use the persistent compilation cache (GDMP_CACHE_DIR, default ~/.cache/gdmp_jax)")
     parser = subparsers.add_parser(name, parents=[common], help=help)
     parser.set_defaults(run=run, inputs=tuple(inputs), outputs=tuple(outputs), folders=tuple(folders),
-                        binary=tuple(binary))
+                        binary=tuple(binary), runs_long=runs_long)
     return parser
 
 

@@ -30,7 +30,7 @@ def _robots() -> dict:
 def add_parser(subparsers) -> None:
     """Add ``gdmp sweep`` to ``subparsers``."""
     p = subcommand(subparsers, "sweep", run, "batched closed loops over a parameter grid: maps (PNG) and metrics (CSV/NPZ)",
-                   inputs=("model",), folders=(("out", ("sweep.csv", "sweep.npz")),))
+                   inputs=("model",), folders=(("out", ("sweep.csv", "sweep.npz")),), runs_long=True)
     axis = dict(type=float, nargs="+", metavar="V")
     p.add_argument("--m", default=[0.2, 4, 10], help="mass: a value or LO HI N (default 0.2 4 10)", **axis)
     p.add_argument("--b", default=[1.7, 34, 10], help="damping: a value or LO HI N (default 1.7 34 10)", **axis)

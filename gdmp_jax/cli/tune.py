@@ -11,7 +11,7 @@ from gdmp_jax.cli._common import check_stop_at, subcommand, task_path
 def add_parser(subparsers) -> None:
     """Add ``gdmp tune`` to ``subparsers``."""
     p = subcommand(subparsers, "tune", run, "tune the admittance (m, b) by gradient through the closed loop",
-                   inputs=("model",), outputs=("output",))
+                   inputs=("model",), outputs=("output",), runs_long=True)
     p.add_argument("--kh", type=float, nargs="+", default=[300.0, 800.0, 2000.0], help="human stiffnesses [N/m]")
     p.add_argument("--bh", type=float, nargs="+", default=[10.0, 20.0, 30.0], help="human dampings [N s/m], one per --kh")
     p.add_argument("--t0", type=float, nargs="+", default=[0.0, 0.01, 0.02], help="robot delays [s]")
