@@ -20,7 +20,7 @@ from gdmp_jax.path import GeometricPath, curve
 #: about 5 % smaller.
 PNG_COMPRESSION = 1
 
-__all__ = ["equal_axes_3d", "plot_spatial_sampling", "plot_spatial_adaptation", "plot_maps",
+__all__ = ["equal_axes_3d", "fixed_layout", "plot_spatial_sampling", "plot_spatial_adaptation", "plot_maps",
            "plot_loop_traces", "plot_nyquist", "save_figure", "subplots"]
 
 
@@ -44,6 +44,25 @@ def save_figure(fig, filename, dpi: int = 110, tight: bool = True, **savefig) ->
     with atomic_write(filename, "wb") as fh:
         fig.savefig(fh, dpi=dpi, format=kind, **savefig)
     return str(filename)
+
+
+def fixed_layout(fig, left: float = 1.05, right: float = 0.2, bottom: float = 0.6, top: float = 0.4,
+                 wgap: float = 1.05, hgap: float = 0.85) -> None:
+    """Lay out ``fig``'s grid of axes with margins and gaps in inches (the defaults: room for
+    y tick labels of eight characters, an axis label and a title at matplotlib's default sizes).
+
+    What :meth:`Figure.tight_layout` finds for the built-in figures, without its cost: it lays
+    out every tick label once more before the drawing does, 30-45 % of a figure's time, and with
+    two figure workers beside a command that was most of ``gdmp demo``'s second call (docs/cli.md).
+    """
+    width, height = fig.get_size_inches()
+    grid = next((ax.get_subplotspec().get_topmost_subplotspec().get_gridspec() for ax in fig.axes
+                 if ax.get_subplotspec()), None)  # topmost: a colorbar splits its axes' cell
+    rows, cols = grid.get_geometry() if grid is not None else (1, 1)
+    cell_w = (width - left - right - (cols - 1) * wgap) / cols
+    cell_h = (height - bottom - top - (rows - 1) * hgap) / rows
+    fig.subplots_adjust(left=left / width, right=1 - right / width, bottom=bottom / height, top=1 - top / height,
+                        wspace=wgap / cell_w, hspace=hgap / cell_h)
 
 
 def equal_axes_3d(ax, points) -> None:
@@ -101,7 +120,8 @@ def plot_spatial_sampling(t, y, samples, path, filename, coarse=None) -> str:
     ax.plot(s[1:], chords * 1e3, ".", ms=3)
     ax.set_ylim(0.0, 1.2e3 * float(np.max(chords)))
     ax.set(xlabel="s [m]", ylabel="chord [mm]", title="chord length ||y_k - y_(k-1)|| = delta (eq. 19)")
-    return save_figure(fig, filename)
+    fixed_layout(fig)
+    return save_figure(fig, filename, tight=False)
 
 
 def plot_spatial_adaptation(adaptation, filename) -> str:
@@ -171,7 +191,7 @@ def plot_maps(result: dict, metric: str, filename, overlay: dict | None = None, 
     for ax in panels.ravel()[len(combos):]:
         ax.axis("off")
     fig.suptitle(title or metric + ("" if overlay is None else f" (white: {overlay['label']})"))
-    return save_figure(fig, filename, dpi=100)
+    return save_figure(fig, filename, dpi=100)  # tight: colorbars' labels vary with the metric
 
 
 def plot_loop_traces(traces: dict, filename) -> str:
@@ -183,7 +203,8 @@ def plot_loop_traces(traces: dict, filename) -> str:
     ax_s.set(ylabel="s [m]", title="stop at a point")
     ax_p.set(xlabel="t [s]", ylabel="P_r = F_r sdot [W]")
     ax_s.legend()
-    return save_figure(fig, filename)
+    fixed_layout(fig, hgap=0.3)  # the panels share t; room for an offset text ("1e6")
+    return save_figure(fig, filename, tight=False)
 
 
 def plot_nyquist(curves: dict, filename) -> str:
@@ -207,7 +228,8 @@ def plot_phase_profiles(phases: dict, filename) -> str:
         ax.plot(np.asarray(t), np.asarray(s), label=label)
     ax.set(xlabel="t [s]", ylabel="s [m]", title="phase profiles")
     ax.legend()
-    return save_figure(fig, filename)
+    fixed_layout(fig)
+    return save_figure(fig, filename, tight=False)
 
 
 def plot_constraint_ratios(result, filename, title: str = "normalised profiles") -> str:
@@ -224,4 +246,5 @@ def plot_constraint_ratios(result, filename, title: str = "normalised profiles")
     ax.plot(t, ratios.max(axis=1), "k:", lw=1.0, label="max")
     ax.set(xlabel="t [s]", ylabel="|quantity| / limit", ylim=(0, 1.08), title=title)
     ax.legend(fontsize=8, ncol=4, loc="lower center")
-    return save_figure(fig, filename)
+    fixed_layout(fig)
+    return save_figure(fig, filename, tight=False)
