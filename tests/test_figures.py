@@ -126,3 +126,34 @@ def test_no_worker_is_forked_beside_another_thread(monkeypatch):
     finally:
         stop.set()
         other.join()
+
+
+@pytest.mark.parametrize("scale", [1.0, -12345.678, 1e-5, 3e7])
+def test_fixed_layout_keeps_every_label_inside_the_figure_and_off_the_other_panels(scale):
+    """:func:`gdmp_jax.plots.fixed_layout` (in place of ``tight_layout``) on a 2 x 2 grid like the
+    spatial-sampling figure, with tick labels up to eight characters or an offset text ("1e7"):
+    every text lies inside the figure, and no panel's texts overlap another panel's."""
+    from matplotlib.transforms import Bbox
+
+    from gdmp_jax.plots import fixed_layout, subplots
+
+    fig, axes = subplots(2, 2, figsize=(11, 7))
+    x = np.linspace(0.0, 10.0, 50)
+    for ax in axes.ravel():
+        ax.plot(x, scale * np.sin(x) + scale)
+        ax.set(xlabel="t [s]", ylabel="position [m]", title="(a) a title of the length of the figures' titles")
+    fixed_layout(fig)
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    renderer = FigureCanvasAgg(fig).get_renderer()
+    fig.draw(renderer)  # lays out the ticks and the offset texts
+    figure = fig.bbox
+    boxes = []
+    for ax in axes.ravel():
+        box = ax.get_tightbbox(renderer)
+        assert figure.x0 <= box.x0 and box.x1 <= figure.x1 and figure.y0 <= box.y0 and box.y1 <= figure.y1
+        boxes.append(box)
+    for i, a in enumerate(boxes):
+        for b in boxes[i + 1:]:
+            overlap = Bbox.intersection(a, b)
+            assert overlap is None or overlap.width <= 0 or overlap.height <= 0
