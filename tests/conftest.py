@@ -8,6 +8,9 @@ import numpy as np
 import pytest
 
 jax.config.update("jax_enable_x64", True)
+# JAX's backend starts here, so that an in-process main() compiles with XLA's defaults in every
+# test process whatever the order of the tests (cli.SIZE_FLAGS are set only before it starts).
+jax.devices()
 # The command line's in-process calls (main()) leave the persistent compilation cache off in the
 # test processes; tests/test_cli.py checks the cache in subprocesses of its own.
 os.environ["GDMP_NO_CACHE"] = "1"
