@@ -52,8 +52,8 @@ def fixed_layout(fig, left: float = 1.05, right: float = 0.2, bottom: float = 0.
     y tick labels of eight characters, an axis label and a title at matplotlib's default sizes).
 
     What :meth:`Figure.tight_layout` finds for the built-in figures, without its cost: it lays
-    out every tick label once more before the drawing does, 30-45 % of a figure's time, and with
-    two figure workers beside a command that was most of ``gdmp demo``'s second call (docs/cli.md).
+    out every tick label once more before the drawing does, 30-45 % of each of these figures'
+    CPU time (docs/cli.md).
     """
     width, height = fig.get_size_inches()
     grid = next((ax.get_subplotspec().get_topmost_subplotspec().get_gridspec() for ax in fig.axes

@@ -115,9 +115,11 @@ def test_what_crosses_to_the_worker_is_numpy_in_the_same_order():
 
 
 def test_no_worker_is_forked_beside_another_thread(monkeypatch):
+    from jax._src import xla_bridge
+
     from gdmp_jax.cli import _figures
 
-    monkeypatch.setattr(_figures.xla_bridge, "backends_are_initialized", lambda: False)  # as in a fresh `gdmp`
+    monkeypatch.setattr(xla_bridge, "backends_are_initialized", lambda: False)  # as in a fresh `gdmp`
     stop = threading.Event()
     other = threading.Thread(target=stop.wait)
     other.start()
@@ -133,6 +135,7 @@ def test_fixed_layout_keeps_every_label_inside_the_figure_and_off_the_other_pane
     """:func:`gdmp_jax.plots.fixed_layout` (in place of ``tight_layout``) on a 2 x 2 grid like the
     spatial-sampling figure, with tick labels up to eight characters or an offset text ("1e7"):
     every text lies inside the figure, and no panel's texts overlap another panel's."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.transforms import Bbox
 
     from gdmp_jax.plots import fixed_layout, subplots
@@ -143,8 +146,6 @@ def test_fixed_layout_keeps_every_label_inside_the_figure_and_off_the_other_pane
         ax.plot(x, scale * np.sin(x) + scale)
         ax.set(xlabel="t [s]", ylabel="position [m]", title="(a) a title of the length of the figures' titles")
     fixed_layout(fig)
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-
     renderer = FigureCanvasAgg(fig).get_renderer()
     fig.draw(renderer)  # lays out the ticks and the offset texts
     figure = fig.bbox

@@ -34,7 +34,8 @@ import numpy as np
 from gdmp_jax import programs
 from gdmp_jax._files import json_text
 from gdmp_jax.cli import demo, fit, margin, plan, reproduce, sample, sweep, tune
-from gdmp_jax.cli._common import SUMMARY_LINES, check_paths, summary_lines, use_compilation_cache, writes_stdout
+from gdmp_jax.cli._common import (SUMMARY_LINES, check_paths, jax_started, summary_lines, use_compilation_cache,
+                                  writes_stdout)
 from gdmp_jax.cli._common import write_csv as _write_csv  # noqa: F401  (its old import path)
 
 __all__ = ["COMMANDS", "CPU_OPTIONS", "SIZE_FLAGS", "main", "console"]
@@ -169,11 +170,8 @@ def _compile_for_size(args) -> None:
     """Add :data:`SIZE_FLAGS` to ``XLA_FLAGS`` for a command not ``runs_long``, unless JAX's
     backend has started (it has read them then: a command called in a process that has used JAX)
     or ``XLA_FLAGS`` already sets XLA's backend options (the user's choice stands)."""
-    from jax._src import xla_bridge
-
     flags = os.environ.get("XLA_FLAGS", "")
-    started = getattr(xla_bridge, "backends_are_initialized", lambda: True)()  # private: assume started if gone
-    if not args.runs_long and not started and "xla_backend_extra_options" not in flags:
+    if not args.runs_long and not jax_started() and "xla_backend_extra_options" not in flags:
         os.environ["XLA_FLAGS"] = (flags + " " + SIZE_FLAGS).strip()
 
 
@@ -182,8 +180,8 @@ def main(argv=None) -> int:
 
     Turns on float64 in JAX (``jax_enable_x64``) and the persistent compilation cache, compiles
     the library's programs on the CPU with :data:`CPU_OPTIONS` while the command runs (and for
-    size, :func:`_compile_for_size`), and handles SIGTERM while a command runs, as an entry point may. JAX's and XLA's logs are kept to
-    critical messages (``jax_logging_level``, unless ``$JAX_LOGGING_LEVEL`` is set): jaxlib 0.10
+    size, :func:`_compile_for_size`), and handles SIGTERM while a command runs, as an entry
+    point may. JAX's and XLA's logs are kept to critical messages (``jax_logging_level``, unless ``$JAX_LOGGING_LEVEL`` is set): jaxlib 0.10
     logs an error line for every program the cache loads (a spurious mismatch of CPU tuning
     features), dozens a call.
     """

@@ -10,7 +10,7 @@ import numpy as np
 
 from gdmp_jax._files import STDOUT, atomic_write, check_output, check_output_folder
 
-__all__ = ["DEMO_HELP", "SUMMARY_LINES", "add_topic", "cache_dir", "check_paths", "writes_stdout", "check_stop_at", "format_value", "subcommand", "summary_lines",
+__all__ = ["DEMO_HELP", "SUMMARY_LINES", "add_topic", "cache_dir", "check_paths", "writes_stdout", "check_stop_at", "format_value", "jax_started", "subcommand", "summary_lines",
            "task_path", "unlimited", "use_compilation_cache", "write_csv", "TRAJECTORY_HEADER", "trajectory_columns"]
 
 #: The most lines of the human summary a command prints.
@@ -41,6 +41,14 @@ def subcommand(subparsers, name: str, run, help: str, *, inputs=(), outputs=(), 
     parser.set_defaults(run=run, inputs=tuple(inputs), outputs=tuple(outputs), folders=tuple(folders),
                         binary=tuple(binary), runs_long=runs_long)
     return parser
+
+
+def jax_started() -> bool:
+    """Whether JAX's backend has started in this process (a private function of JAX: where it is
+    gone, True, the safe answer): it has read ``XLA_FLAGS`` then, and forking is no longer safe."""
+    from jax._src import xla_bridge
+
+    return getattr(xla_bridge, "backends_are_initialized", lambda: True)()
 
 
 def cache_dir() -> str:

@@ -25,7 +25,8 @@ import threading
 
 import jax
 import numpy as np
-from jax._src import xla_bridge
+
+from gdmp_jax.cli._common import jax_started
 
 #: How often [s] an idle worker checks that the process that forked it is alive.
 _POLL = 1.0
@@ -34,9 +35,7 @@ _POLL = 1.0
 def _can_fork() -> bool:
     """True where a fork is safe: ``fork`` exists, JAX's runtime has not started and no other
     Python thread runs (a notebook's kernel, a caller's threads: one may hold a lock the worker needs)."""
-    initialized = getattr(xla_bridge, "backends_are_initialized", lambda: True)  # private: assume started if gone
-    return ("fork" in multiprocessing.get_all_start_methods() and not initialized()
-            and threading.active_count() == 1)
+    return "fork" in multiprocessing.get_all_start_methods() and not jax_started() and threading.active_count() == 1
 
 
 def _host(tree):
