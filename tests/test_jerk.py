@@ -14,6 +14,8 @@ multipliers hold the dual residual to 1e-4).
 import jax
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from gdmp_jax import _validation
 from gdmp_jax.min_time import Boundary, limits, min_time_phase
@@ -403,3 +405,32 @@ def test_gradient_in_the_end_accelerations_matches_finite_differences(lines):
           (float(T_f(2.0, -3.0 + step)) - float(T_f(2.0, -3.0 - step))) / (2 * step)]
     assert fd[0] < -1e-4 and fd[1] > 1e-4, fd  # accelerating out of the start and braking into the end help
     np.testing.assert_allclose([float(g) for g in grad], fd, rtol=1e-5)  # measured 4e-7
+
+
+@settings(max_examples=15, deadline=None)
+@given(n=st.integers(1, 23), seed=st.integers(0, 2**31))
+def test_the_band_plus_arrow_solve_matches_a_dense_solve(n, seed):
+    """:mod:`~gdmp_jax.min_time._banded` against NumPy's dense solve, on three SPD band-plus-arrow
+    systems at once (``vmap``; sizes that are and are not multiples of the block). Tolerance 1e-9
+    relative: the matrices' condition numbers stay below ~1e3, so the solves agree to ~1e-13."""
+    from gdmp_jax.min_time import _banded
+
+    rng = np.random.default_rng(seed)
+    dense = []
+    for _ in range(3):
+        A = np.triu(np.tril(rng.normal(size=(n + 1, n + 1)), 3), -3)
+        A[:, n] = A[n, :] = rng.normal(size=n + 1)
+        dense.append(A @ A.T + (n + 1) * np.eye(n + 1))  # SPD; the product widens the band to 6 ...
+    dense = np.stack(dense)
+    dense[:, :n, :n] *= np.abs(np.subtract.outer(np.arange(n), np.arange(n))) <= 3  # ... cut back to 3
+    dense += 4 * (n + 1) * np.eye(n + 1)  # still SPD: diagonally dominant enough after the cut
+    band = np.array([[[M[i, i - d] if i >= d else 0.0 for d in range(4)] for i in range(n)] for M in dense])
+    rhs = rng.normal(size=(3, n + 1))
+
+    def solve(band_, arrow, corner, rhs_):
+        return _banded.solve(_banded.factor(band_, arrow, corner), rhs_[:n], rhs_[n])
+
+    x, last = jax.vmap(solve)(band, dense[:, :n, n], dense[:, n, n], rhs)
+    want = np.linalg.solve(dense, rhs[..., None])[..., 0]
+    np.testing.assert_allclose(np.concatenate([np.asarray(x), np.asarray(last)[:, None]], 1), want, rtol=1e-9,
+                               atol=1e-12)

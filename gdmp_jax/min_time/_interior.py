@@ -88,8 +88,10 @@ def _iterate(state: State, problem, active, h_ref, tol: float, regularise: float
     ``refine``, static, the Newton steps of the problems with a moving end are refined once)."""
     c = rows_.control_points(state.c, problem.path.s_f, state.h, problem.ends, problem.accels)
     g, J = rows_.rows(c, state.h, problem, active, refine)
-    s, lam = state.slack, state.lam
-    m = sum(x.size for x in jax.tree_util.tree_leaves(s))
+    m = sum(x.size for x in jax.tree_util.tree_leaves(g))
+    first = state.it == 0  # the start's slacks and multipliers (:func:`interior_point`), from these rows
+    s = _tm(lambda x, g_: jnp.where(first, jnp.maximum(-g_, 1e-8), x), state.slack, g)
+    lam = _tm(lambda x, s_: jnp.where(first, 1.0 / (m * s_), x), state.lam, s)
     r_p = _tm(jnp.add, g, s)
     mu = _total(_tm(jnp.multiply, s, lam)) / m
     v, v_h = rows_.transpose_times(J, lam)
@@ -142,14 +144,16 @@ def interior_point(problem, active, c0, h0, iterations: int, tol: float, regular
     iterative refinement (module docstring); those at rest are unchanged.
 
     The slacks start at the rows' margins (at least 1e-8) and the multipliers at
-    ``1 / (m s)``, ``m`` the number of rows (about the multipliers of the objective ``h / h0``).
+    ``1 / (m s)``, ``m`` the number of rows (about the multipliers of the objective ``h / h0``);
+    the first iteration sets both from the rows it evaluates, so the program holds the rows once
+    (with ``iterations = 0`` they stay zero).
     """
-    g, _ = rows_.rows(rows_.control_points(c0, problem.path.s_f, h0, problem.ends, problem.accels), h0, problem, active,
-                      refine)
-    slack = _tm(lambda x: jnp.maximum(-x, 1e-8), g)
-    m = sum(x.size for x in jax.tree_util.tree_leaves(slack))
+    shapes = jax.eval_shape(lambda c, h: rows_.rows(rows_.control_points(c, problem.path.s_f, h, problem.ends,
+                                                                          problem.accels), h, problem, active, refine)[0],
+                            c0, h0)
+    zeros = _tm(lambda x: jnp.zeros(x.shape, x.dtype), shapes)
     one = jnp.ones((), c0.dtype)
-    state = State(c=c0, h=h0, slack=slack, lam=_tm(lambda x: 1.0 / (m * x), slack), it=jnp.zeros((), jnp.int32),
-                  done=jnp.zeros((), bool), gap=one, residual=one)
+    state = State(c=c0, h=h0, slack=zeros, lam=zeros, it=jnp.zeros((), jnp.int32), done=jnp.zeros((), bool), gap=one,
+                  residual=one)
     return jax.lax.while_loop(lambda st: (st.it < iterations) & ~st.done,
                               lambda st: _iterate(st, problem, active, h0, tol, regularise, refine), state)

@@ -271,12 +271,29 @@ def jerk_topp(path, lim: Limits, eta=None, joint_path=None, n_intervals: int = 5
     state = interior_point(held, active, c0, h0, iterations, tol, refine=moving)
     c_held = rows_.control_points(state.c, held.path.s_f, state.h, held.ends, held.accels)
     h = rows_.required_h(c_held, held, active, moving)
-    # the envelope theorem: dT_f / dtheta = N h0 sum_i lambda_i dg_i / dtheta (objective h / h0)
-    g, _ = rows_.rows(rows_.control_points(state.c, path.s_f, state.h, ends, accels), state.h, problem, active,
-                      moving)
-    change = sum(jnp.sum(l_ * (x - jax.lax.stop_gradient(x))) for l_, x in zip(state.lam, g))
+    change = _envelope(problem, state.c, state.h, state.lam, active, moving)
     return JerkSolution(c=c_held, h=h, T_f=N * (h + h0 * change), iterations=state.it, converged=state.done,
                         gap=state.gap), reach
+
+
+@functools.partial(jax.custom_jvp, nondiff_argnums=(4, 5))
+def _envelope(problem: rows_.Problem, c, h, lam, active: tuple, nested: bool):
+    """Zero, whose derivative in ``problem`` is the envelope theorem's ``sum_i lambda_i dg_i``
+    (the rows ``g`` at the last iterate ``(c, h)``, multipliers ``lam``; so ``dT_f / dtheta = N h0
+    sum_i lambda_i dg_i / dtheta``, the objective being ``h / h0``). A call that is not
+    differentiated evaluates no row."""
+    return jnp.zeros((), h.dtype)
+
+
+@_envelope.defjvp
+def _envelope_jvp(active, nested, primals, tangents):
+    problem, c, h, lam = primals
+
+    def g(p):
+        return rows_.rows(rows_.control_points(c, p.path.s_f, h, p.ends, p.accels), h, p, active, nested)[0]
+
+    _, dg = jax.jvp(g, (problem,), (tangents[0],))
+    return _envelope(problem, c, h, lam, active, nested), sum(jnp.sum(l_ * x) for l_, x in zip(lam, dg))
 
 
 def sample_knots(solution: JerkSolution, nested=False):
