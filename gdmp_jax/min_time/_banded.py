@@ -5,8 +5,7 @@ The matrix is ``[[H, a], [a^T, c]]`` with ``H`` (n, n) of bandwidth 3 (``H[i, j]
 blocks, which makes it block tridiagonal (bandwidth 3 < 4), and factored by a block Cholesky
 recursion (a ``lax.scan`` over n / 4 blocks, each block's factor and triangular solves written
 out elementwise, so that it fuses and ``vmap``s); the last variable follows from the Schur
-complement ``c - a^T H^-1 a``. A solve takes ``H^-1 a`` in the same two scans as ``H^-1 rhs``
-(one more column): the program holds one band solve, not one in the factor and one per solve.
+complement ``c - a^T H^-1 a``.
 """
 
 from __future__ import annotations
@@ -28,13 +27,13 @@ class ArrowFactor(NamedTuple):
     ----------
     C : (nb, 4, 4) lower Cholesky factors of the blocks' Schur complements.
     B : (nb, 4, 4) the factor's sub-diagonal blocks (``B_0 = 0``).
-    arrow : (n,) the last column ``a``. corner : () ``c``.
+    arrow : (n,) ``H^-1 a``. schur : () ``c - a^T H^-1 a``.
     """
 
     C: jax.Array
     B: jax.Array
     arrow: jax.Array
-    corner: jax.Array
+    schur: jax.Array
 
 
 def _cholesky(S):
@@ -103,7 +102,7 @@ def _solve_band(C, B, rhs, unroll: int):
 def factor(band, arrow, corner, unroll: int = 1) -> ArrowFactor:
     """Factor ``[[H, a], [a^T, c]]``: ``band`` (n, 4) with ``band[i, d] = H[i, i - d]`` (entries
     left of the matrix ignored), ``arrow`` (n,) = ``a``, ``corner`` () = ``c``."""
-    D, L, _ = _blocks(band)
+    D, L, pad = _blocks(band)
 
     def step(C_prev, inputs):
         D_j, L_j = inputs
@@ -112,16 +111,16 @@ def factor(band, arrow, corner, unroll: int = 1) -> ArrowFactor:
         return C_j, (C_j, B_j)
 
     _, (C, B) = jax.lax.scan(step, jnp.eye(BLOCK, dtype=band.dtype), (D, L), unroll=unroll)
-    return ArrowFactor(C=C, B=B, arrow=arrow, corner=corner)
+    padded = jnp.concatenate([arrow, jnp.zeros(pad, arrow.dtype)]).reshape(-1, BLOCK, 1)
+    x = _solve_band(C, B, padded, unroll).reshape(-1)[: arrow.shape[0]]
+    return ArrowFactor(C=C, B=B, arrow=x, schur=corner - arrow @ x)
 
 
 def solve(fac: ArrowFactor, rhs, rhs_last, unroll: int = 1):
     """``(x, x_last)`` solving ``[[H, a], [a^T, c]] [x; x_last] = [rhs; rhs_last]``, ``rhs`` (n,)."""
     n = rhs.shape[0]
     pad = fac.C.shape[0] * BLOCK - n
-    columns = jnp.stack([fac.arrow, rhs], -1)  # H^-1 a and H^-1 rhs in one band solve
-    padded = jnp.concatenate([columns, jnp.zeros((pad, 2), rhs.dtype)]).reshape(-1, BLOCK, 2)
-    x = _solve_band(fac.C, fac.B, padded, unroll).reshape(-1, 2)[:n]
-    arrow, x = x[:, 0], x[:, 1]
-    last = (rhs_last - jnp.vdot(arrow, rhs)) / (fac.corner - fac.arrow @ arrow)
-    return x - arrow * last, last
+    padded = jnp.concatenate([rhs, jnp.zeros(pad, rhs.dtype)]).reshape(-1, BLOCK, 1)
+    x = _solve_band(fac.C, fac.B, padded, unroll).reshape(-1)[:n]
+    last = (rhs_last - jnp.vdot(fac.arrow, rhs)) / fac.schur
+    return x - fac.arrow * last, last
