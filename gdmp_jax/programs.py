@@ -39,11 +39,14 @@ import contextlib
 import dataclasses
 import functools
 import hashlib
+import importlib.machinery
 import importlib.metadata
+import importlib.util
 import inspect
 import os
 import pickle
 import re
+import sys
 import tempfile
 import threading
 from collections.abc import Callable, Mapping
@@ -69,6 +72,10 @@ _CACHE_HIT = "/jax/compilation_cache/cache_hits"  # JAX's monitoring event of a 
 _HITS = threading.local()  # this thread's hits while it compiles a program to store (:func:`_compile_afresh`)
 _CUSTOM_CALL = re.compile(r"custom_call @([\w.]+)")  # a custom call's target in StableHLO's text ...
 _CALL_TARGET = re.compile(r'call_target_name = "([^"]+)"')  # ... and in its generic form
+#: SciPy's extension modules whose ``__pyx_capi__`` give jaxlib the BLAS and LAPACK routines.
+_ROUTINES = ("scipy.linalg.cython_blas", "scipy.linalg.cython_lapack")
+_LAPACK_LOCK = threading.Lock()
+_LAPACK_READY: list = []  # [True] once :func:`_initialize_lapack` has run
 
 
 class Uncacheable(Exception):
@@ -455,11 +462,52 @@ def _count_hit(event: str, **kwargs) -> None:
 
 
 def _initialize_lapack() -> None:
-    """Give XLA:CPU's LAPACK kernels their routines (from SciPy, 0.2 s) before a program that calls
-    them is loaded: lowering does it for a traced program, and a loaded executable is not lowered."""
+    """Give XLA:CPU's LAPACK kernels their routines before a program that calls them is loaded:
+    lowering does it for a traced program, and a loaded executable is not lowered. Once a process.
+
+    jaxlib takes the routines from SciPy's extension modules ``scipy.linalg.cython_blas`` and
+    ``cython_lapack``, whose import ran ``scipy.linalg``'s package first: 0.2-0.35 s of a second
+    ``gdmp fit``, before its first program could run. Where ``scipy.linalg`` is not imported yet,
+    the two modules are loaded alone for jaxlib's one reading (:func:`_routines_alone`, 0.03 s)."""
     from jaxlib import lapack
 
-    lapack.prepare_lapack_call("getrf", np.float64)
+    with _LAPACK_LOCK:
+        if not _LAPACK_READY:
+            with _routines_alone():
+                lapack.prepare_lapack_call("getrf", np.float64)
+            _LAPACK_READY.append(True)
+
+
+@contextlib.contextmanager
+def _routines_alone():
+    """:data:`_ROUTINES` in ``sys.modules``, each loaded from its file without its package, while
+    the block runs, and taken out again after it (a later ``import scipy.linalg`` is then as it
+    would have been, the extension loaded anew); nothing where ``scipy.linalg`` is imported or a
+    module is not found so (another layout of SciPy: jaxlib imports them as usual)."""
+    seeded = {}
+    try:
+        if "scipy.linalg" not in sys.modules:
+            scipy = importlib.util.find_spec("scipy")
+            folder = os.path.join(scipy.submodule_search_locations[0], "linalg")
+            for name in _ROUTINES:
+                spec = importlib.machinery.PathFinder.find_spec(name, [folder])
+                if not isinstance(getattr(spec, "loader", None), importlib.machinery.ExtensionFileLoader):
+                    raise ImportError(name)
+                seeded[name] = sys.modules[name] = importlib.util.module_from_spec(spec)
+                spec.loader.exec_module(seeded[name])
+    except Exception:  # noqa: BLE001  (the plain import below)
+        _unseed(seeded)
+        seeded = {}
+    try:
+        yield
+    finally:
+        _unseed(seeded)
+
+
+def _unseed(seeded: dict) -> None:
+    for name, module in seeded.items():
+        if sys.modules.get(name) is module:
+            del sys.modules[name]
 
 
 def _committed(leaves: list) -> list:

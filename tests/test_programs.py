@@ -199,12 +199,18 @@ def test_the_library_stores_nothing_until_an_entry_point_names_a_folder(tmp_path
     assert not any(name.endswith(".program") for _, _, files in os.walk(tmp_path) for name in files)
 
 
-#: Stores (or loads) a program that calls LAPACK (a linear solve) and prints its value and traces.
+#: Stores (or loads) a program that calls LAPACK (a linear solve) and prints its value, its traces
+#: and whether ``scipy.linalg``'s package was imported; ``argv[2]``: ``alone`` (as ``gdmp`` runs),
+#: ``imported`` (the package imported before) or ``missing`` (SciPy's modules not found alone).
 _LAPACK = textwrap.dedent("""
     import json, sys
     import jax, jax.numpy as jnp, numpy as np
     jax.config.update("jax_enable_x64", True)
     from gdmp_jax import programs
+    if sys.argv[2] == "imported":
+        import scipy.linalg
+    if sys.argv[2] == "missing":
+        programs._ROUTINES = ("scipy.linalg.cython_blas", "scipy.linalg.no_such_module")
     programs.use_directory(sys.argv[1])
     traces = []
     def solve(a, b):
@@ -212,19 +218,31 @@ _LAPACK = textwrap.dedent("""
         return jnp.linalg.solve(a, b)
     a = np.array([[4.0, 1.0, 0.0], [1.0, 3.0, 1.0], [0.0, 1.0, 2.0]])
     x = programs.jit(solve)(a, np.array([1.0, 2.0, 3.0]))
-    print(json.dumps({"x": np.asarray(x).tolist(), "traces": len(traces)}))
+    package = "scipy.linalg" in sys.modules
+    seeded = [name for name in programs._ROUTINES if name in sys.modules]
+    import scipy.linalg, scipy.linalg.cython_lapack  # as a later import would: the package whole
+    later = scipy.linalg.solve(a, [1.0, 2.0, 3.0]).tolist() + [len(scipy.linalg.cython_lapack.__pyx_capi__) > 0]
+    print(json.dumps({"x": np.asarray(x).tolist(), "traces": len(traces), "package": package,
+                      "seeded": seeded, "later": later}))
 """)
 
 
-def test_a_loaded_program_that_calls_lapack_runs_in_a_new_process(tmp_path):
+@pytest.mark.parametrize("mode", ["alone", "imported", "missing"])
+def test_a_loaded_program_that_calls_lapack_runs_in_a_new_process(tmp_path, mode):
     """A loaded executable is not lowered, and lowering is what gives XLA's LAPACK kernels their
-    routines: without :func:`programs._initialize_lapack` the second process crashed."""
-    runs = [subprocess.run([sys.executable, "-c", _LAPACK, str(tmp_path)], capture_output=True, text=True, timeout=300)
-            for _ in range(2)]
+    routines: without :func:`programs._initialize_lapack` the second process crashed. It loads
+    SciPy's two routine modules without ``scipy.linalg``'s package, which stays unimported and
+    imports whole afterwards; where the package is imported already, or a module is not found
+    alone, jaxlib's own import gives the same values."""
+    runs = [subprocess.run([sys.executable, "-c", _LAPACK, str(tmp_path), mode], capture_output=True, text=True,
+                           timeout=300) for _ in range(2)]
     assert [r.returncode for r in runs] == [0, 0], runs[-1].stderr[-2000:]
     first, second = (json.loads(r.stdout.strip().splitlines()[-1]) for r in runs)
     assert (first["traces"], second["traces"]) == (1, 0)  # the second process loaded it
-    assert second["x"] == first["x"]
+    assert second["x"] == first["x"] and second["later"][3] is True
+    np.testing.assert_allclose(second["later"][:3], first["x"], rtol=1e-14)  # SciPy's solve, to rounding
+    assert second["package"] is (mode != "alone")
+    assert mode != "alone" or second["seeded"] == []  # loaded alone, then taken out of sys.modules
     np.testing.assert_allclose(first["x"], np.linalg.solve([[4.0, 1, 0], [1, 3, 1], [0, 1, 2]], [1.0, 2, 3]), rtol=1e-14)
 
 
