@@ -12,7 +12,7 @@ trace, no lowering and no look-up in the persistent cache (SciPy's import for th
 and the lowering were 0.2 s of a ``gdmp margin``). The program is lowered as ``jax.jit`` lowers
 it, not through ``jax.export``, whose serialised module and its call's second lowering cost
 0.5 s of CPU on a first ``gdmp demo``. A program that calls LAPACK first gives XLA's kernels
-their routines (:func:`_initialize_lapack`: lowering does that for a traced one). The executable to store is
+their routines (:func:`gdmp_jax._lapack_routines.initialize`: lowering does that for a traced one). The executable to store is
 compiled afresh, never taken from the persistent cache (:func:`_compile_afresh`): one loaded from
 it serialises without its machine code. Off by default: the library
 writes nothing until an entry point names a folder (the ``gdmp`` command line does, beside its
@@ -39,14 +39,11 @@ import contextlib
 import dataclasses
 import functools
 import hashlib
-import importlib.machinery
 import importlib.metadata
-import importlib.util
 import inspect
 import os
 import pickle
 import re
-import sys
 import tempfile
 import threading
 from collections.abc import Callable, Mapping
@@ -54,6 +51,8 @@ from collections.abc import Callable, Mapping
 import jax
 import numpy as np
 from jax.experimental import serialize_executable
+
+from gdmp_jax import _lapack_routines
 
 __all__ = ["jit", "use_directory", "directory", "describe", "cpu_options"]
 
@@ -72,10 +71,6 @@ _CACHE_HIT = "/jax/compilation_cache/cache_hits"  # JAX's monitoring event of a 
 _HITS = threading.local()  # this thread's hits while it compiles a program to store (:func:`_compile_afresh`)
 _CUSTOM_CALL = re.compile(r"custom_call @([\w.]+)")  # a custom call's target in StableHLO's text ...
 _CALL_TARGET = re.compile(r'call_target_name = "([^"]+)"')  # ... and in its generic form
-#: SciPy's extension modules whose ``__pyx_capi__`` give jaxlib the BLAS and LAPACK routines.
-_ROUTINES = ("scipy.linalg.cython_blas", "scipy.linalg.cython_lapack")
-_LAPACK_LOCK = threading.Lock()
-_LAPACK_READY: list = []  # [True] once :func:`_initialize_lapack` has run
 
 
 class Uncacheable(Exception):
@@ -326,7 +321,7 @@ class jit:  # noqa: N801  (named as the function it stands in for)
             with open(path, "rb") as fh:
                 stored = pickle.load(fh)
             if stored["lapack"]:
-                _initialize_lapack()
+                _lapack_routines.initialize()
             compiled = serialize_executable.deserialize_and_load(stored["executable"], stored["in_tree"],
                                                                  stored["flat_out_tree"])
         except Exception:  # written by another version, or cut short: make it again
@@ -459,55 +454,6 @@ def _count_hit(event: str, **kwargs) -> None:
     """JAX's monitoring listener: count a persistent-cache hit of a thread in :func:`_compile_afresh`."""
     if event == _CACHE_HIT and getattr(_HITS, "counting", False):
         _HITS.count += 1
-
-
-def _initialize_lapack() -> None:
-    """Give XLA:CPU's LAPACK kernels their routines before a program that calls them is loaded:
-    lowering does it for a traced program, and a loaded executable is not lowered. Once a process.
-
-    jaxlib takes the routines from SciPy's extension modules ``scipy.linalg.cython_blas`` and
-    ``cython_lapack``, whose import ran ``scipy.linalg``'s package first: 0.2-0.35 s of a second
-    ``gdmp fit``, before its first program could run. Where ``scipy.linalg`` is not imported yet,
-    the two modules are loaded alone for jaxlib's one reading (:func:`_routines_alone`, 0.03 s)."""
-    from jaxlib import lapack
-
-    with _LAPACK_LOCK:
-        if not _LAPACK_READY:
-            with _routines_alone():
-                lapack.prepare_lapack_call("getrf", np.float64)
-            _LAPACK_READY.append(True)
-
-
-@contextlib.contextmanager
-def _routines_alone():
-    """:data:`_ROUTINES` in ``sys.modules``, each loaded from its file without its package, while
-    the block runs, and taken out again after it (a later ``import scipy.linalg`` is then as it
-    would have been, the extension loaded anew); nothing where ``scipy.linalg`` is imported or a
-    module is not found so (another layout of SciPy: jaxlib imports them as usual)."""
-    seeded = {}
-    try:
-        if "scipy.linalg" not in sys.modules:
-            scipy = importlib.util.find_spec("scipy")
-            folder = os.path.join(scipy.submodule_search_locations[0], "linalg")
-            for name in _ROUTINES:
-                spec = importlib.machinery.PathFinder.find_spec(name, [folder])
-                if not isinstance(getattr(spec, "loader", None), importlib.machinery.ExtensionFileLoader):
-                    raise ImportError(name)
-                seeded[name] = sys.modules[name] = importlib.util.module_from_spec(spec)
-                spec.loader.exec_module(seeded[name])
-    except Exception:  # noqa: BLE001  (the plain import below)
-        _unseed(seeded)
-        seeded = {}
-    try:
-        yield
-    finally:
-        _unseed(seeded)
-
-
-def _unseed(seeded: dict) -> None:
-    for name, module in seeded.items():
-        if sys.modules.get(name) is module:
-            del sys.modules[name]
 
 
 def _committed(leaves: list) -> list:

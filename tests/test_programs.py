@@ -210,7 +210,8 @@ _LAPACK = textwrap.dedent("""
     if sys.argv[2] == "imported":
         import scipy.linalg
     if sys.argv[2] == "missing":
-        programs._ROUTINES = ("scipy.linalg.cython_blas", "scipy.linalg.no_such_module")
+        from gdmp_jax import _lapack_routines
+        _lapack_routines.ROUTINES = ("scipy.linalg.cython_blas", "scipy.linalg.no_such_module")
     programs.use_directory(sys.argv[1])
     traces = []
     def solve(a, b):
@@ -219,7 +220,7 @@ _LAPACK = textwrap.dedent("""
     a = np.array([[4.0, 1.0, 0.0], [1.0, 3.0, 1.0], [0.0, 1.0, 2.0]])
     x = programs.jit(solve)(a, np.array([1.0, 2.0, 3.0]))
     package = "scipy.linalg" in sys.modules
-    seeded = [name for name in programs._ROUTINES if name in sys.modules]
+    seeded = [name for name in ("scipy.linalg.cython_blas", "scipy.linalg.cython_lapack") if name in sys.modules]
     import scipy.linalg, scipy.linalg.cython_lapack  # as a later import would: the package whole
     later = scipy.linalg.solve(a, [1.0, 2.0, 3.0]).tolist() + [len(scipy.linalg.cython_lapack.__pyx_capi__) > 0]
     print(json.dumps({"x": np.asarray(x).tolist(), "traces": len(traces), "package": package,
@@ -230,7 +231,7 @@ _LAPACK = textwrap.dedent("""
 @pytest.mark.parametrize("mode", ["alone", "imported", "missing"])
 def test_a_loaded_program_that_calls_lapack_runs_in_a_new_process(tmp_path, mode):
     """A loaded executable is not lowered, and lowering is what gives XLA's LAPACK kernels their
-    routines: without :func:`programs._initialize_lapack` the second process crashed. It loads
+    routines: without :func:`gdmp_jax._lapack_routines.initialize` the second process crashed. It loads
     SciPy's two routine modules without ``scipy.linalg``'s package, which stays unimported and
     imports whole afterwards; where the package is imported already, or a module is not found
     alone, jaxlib's own import gives the same values."""
