@@ -11,6 +11,7 @@ import os
 
 import numpy as np
 from matplotlib.figure import Figure
+from matplotlib.ticker import MaxNLocator
 
 from gdmp_jax._files import atomic_write
 from gdmp_jax.min_time.limits import CONSTRAINTS
@@ -19,6 +20,8 @@ from gdmp_jax.path import GeometricPath, curve
 #: zlib's level for PNG files: Pillow's default (6) took a sixth of a figure's time for files
 #: about 5 % smaller.
 PNG_COMPRESSION = 1
+#: The most ticks on each axis of a 3-D panel (:func:`equal_axes_3d`).
+TICKS_3D = 5
 
 __all__ = ["equal_axes_3d", "fixed_layout", "plot_spatial_sampling", "plot_spatial_adaptation", "plot_maps",
            "plot_loop_traces", "plot_nyquist", "save_figure", "subplots"]
@@ -46,6 +49,12 @@ def save_figure(fig, filename, dpi: int = 110, tight: bool = True, **savefig) ->
     return str(filename)
 
 
+#: :func:`fixed_layout`'s margins and gaps [in] for :func:`plot_maps`: room for tick labels of up
+#: to six characters on each colorbar (its right) and of five on the b axis, a title over each
+#: panel and the figure's title. ``tight_layout`` took 40 % of a map's time (docs/cli.md).
+MAP_LAYOUT = {"left": 0.8, "right": 0.7, "bottom": 0.6, "top": 0.75, "wgap": 1.5, "hgap": 0.95}
+
+
 def fixed_layout(fig, left: float = 1.05, right: float = 0.2, bottom: float = 0.6, top: float = 0.4,
                  wgap: float = 1.05, hgap: float = 0.85) -> None:
     """Lay out ``fig``'s grid of axes with margins and gaps in inches (the defaults: room for
@@ -66,10 +75,13 @@ def fixed_layout(fig, left: float = 1.05, right: float = 0.2, bottom: float = 0.
 
 
 def equal_axes_3d(ax, points) -> None:
-    """Give the 3-D axes ``ax`` one scale on x, y and z: a cube around ``points`` (..., 3).
+    """Give the 3-D axes ``ax`` one scale on x, y and z: a cube around ``points`` (..., 3), with
+    at most :data:`TICKS_3D` ticks on each axis.
 
     Without it matplotlib stretches each axis to its own data range, so a sphere is drawn as an
-    ellipsoid and distances along z cannot be compared with those along x.
+    ellipsoid and distances along z cannot be compared with those along x. Its default of about
+    eight ticks crowded the labels where two axes meet, and making the ticks was a third of a
+    3-D figure's time (docs/cli.md).
     """
     pts = np.asarray(points, dtype=float).reshape(-1, 3)
     lo, hi = pts.min(axis=0), pts.max(axis=0)
@@ -77,6 +89,8 @@ def equal_axes_3d(ax, points) -> None:
     ax.set(xlim=(centre[0] - half, centre[0] + half), ylim=(centre[1] - half, centre[1] + half),
            zlim=(centre[2] - half, centre[2] + half))
     ax.set_box_aspect((1.0, 1.0, 1.0))
+    for axis in (ax.xaxis, ax.yaxis, ax.zaxis):
+        axis.set_major_locator(MaxNLocator(TICKS_3D, steps=[1, 2, 5, 10]))
 
 
 def _valid(samples):
@@ -191,7 +205,8 @@ def plot_maps(result: dict, metric: str, filename, overlay: dict | None = None, 
     for ax in panels.ravel()[len(combos):]:
         ax.axis("off")
     fig.suptitle(title or metric + ("" if overlay is None else f" (white: {overlay['label']})"))
-    return save_figure(fig, filename, dpi=100)  # tight: colorbars' labels vary with the metric
+    fixed_layout(fig, **MAP_LAYOUT)
+    return save_figure(fig, filename, dpi=100, tight=False)
 
 
 def plot_loop_traces(traces: dict, filename) -> str:

@@ -158,3 +158,49 @@ def test_fixed_layout_keeps_every_label_inside_the_figure_and_off_the_other_pane
         for b in boxes[i + 1:]:
             overlap = Bbox.intersection(a, b)
             assert overlap is None or overlap.width <= 0 or overlap.height <= 0
+
+
+def _overlaps(a, b) -> bool:
+    from matplotlib.transforms import Bbox
+
+    overlap = Bbox.intersection(a, b)
+    return overlap is not None and overlap.width > 0 and overlap.height > 0
+
+
+@pytest.mark.parametrize("scale", [1.0, -12345.678, 1e-5, 3e7, 0.97])
+@pytest.mark.parametrize("delays", [3, 4])
+def test_the_maps_fixed_layout_keeps_every_label_inside_and_apart(scale, delays, tmp_path):
+    """:data:`gdmp_jax.plots.MAP_LAYOUT` (in place of ``tight_layout``) for a row of three maps
+    (``gdmp demo``'s) and a 2 x 2 grid, colorbar labels of up to six characters or an offset text:
+    every text lies inside the figure, no panel with its colorbar overlaps another, and none
+    overlaps the figure's title."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    from gdmp_jax import plots
+
+    figures = []
+    real = plots.save_figure
+    try:
+        plots.save_figure = lambda fig, *args, **kwargs: figures.append(fig) or real(fig, *args, **kwargs)
+        m, b = np.linspace(0.2, 4.0, 20), np.linspace(1.7, 340.0, 30)
+        values = scale * (1.0 + np.sin(m[:, None, None] + 0.01 * b[None, :, None] + np.arange(delays)))
+        grid = {"axes": {"m": m, "b": b, "t0": np.arange(delays) * 0.01}, "value": values}
+        plots.plot_maps(grid, "value", tmp_path / "maps.png", overlay={"values": values, "level": scale, "label": "1"})
+    finally:
+        plots.save_figure = real
+    fig = figures[0]
+    renderer = FigureCanvasAgg(fig).get_renderer()
+    fig.draw(renderer)
+    figure = fig.bbox
+    panels = [ax for ax in fig.axes if ax.get_label() != "<colorbar>" and ax.axison]
+    bars = [ax for ax in fig.axes if ax.get_label() == "<colorbar>"]
+    assert len(panels) == len(bars) == delays
+    units = [panel.get_tightbbox(renderer).union([panel.get_tightbbox(renderer), bar.get_tightbbox(renderer)])
+             for panel, bar in zip(panels, bars)]
+    title = fig._suptitle.get_window_extent(renderer)
+    for box in units:
+        assert figure.x0 <= box.x0 and box.x1 <= figure.x1 and figure.y0 <= box.y0 and box.y1 <= figure.y1
+        assert not _overlaps(box, title)
+    for i, a in enumerate(units):
+        for other in units[i + 1:]:
+            assert not _overlaps(a, other)

@@ -71,12 +71,17 @@ def _in_background(fn, *args) -> Future:
 
 
 def _comanipulation(path, out_dir, figures) -> dict:
-    """A stable and an oscillating co-manipulation loop (delay 20 ms) and a margin map."""
+    """A margin map and a stable and an oscillating co-manipulation loop (delay 20 ms); the map
+    first, so that its figure (the costlier of the two) is drawn while the loops run."""
     from gdmp_jax import programs
     from gdmp_jax.loop import LoopConfig, loop_params, simulate
     from gdmp_jax.stability import margins
     from gdmp_jax.sweep import margin_map
 
+    grid = {"m": np.linspace(0.2, 4, 100), "b": np.linspace(1.7, 34, 100), "t0": [0.0, 0.01, 0.02], "k_h": [500.0], "b_h": [10.0]}
+    pm = margin_map(grid)
+    figures.draw("plot_maps", pm, "phase_margin", os.path.join(out_dir, "phase_margin.png"),
+                 overlay={"values": pm["phase_margin"], "level": 0.0, "label": "PM = 0"})
     config = LoopConfig(duration=6.0, record=True)
     run = programs.jit(lambda p: simulate(path, p, config))
     traces, result = {}, {}
@@ -86,10 +91,6 @@ def _comanipulation(path, out_dir, figures) -> dict:
         result[label] = {"phase_margin_deg": float(margins(m, b, 0.02, 500.0, 10.0).phase_margin),
                          "sdot_tail_rms": float(out.sdot_tail_rms), "effort_N": float(out.effort)}
     figures.draw("plot_loop_traces", traces, os.path.join(out_dir, "comanipulation.png"))
-    grid = {"m": np.linspace(0.2, 4, 100), "b": np.linspace(1.7, 34, 100), "t0": [0.0, 0.01, 0.02], "k_h": [500.0], "b_h": [10.0]}
-    pm = margin_map(grid)
-    figures.draw("plot_maps", pm, "phase_margin", os.path.join(out_dir, "phase_margin.png"),
-                 overlay={"values": pm["phase_margin"], "level": 0.0, "label": "PM = 0"})
     return result
 
 
