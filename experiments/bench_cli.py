@@ -1,17 +1,23 @@
 """Benchmark: the latency a person feels, every ``gdmp`` subcommand timed as a fresh process.
 
-Usage: python experiments/bench_cli.py [--samples 16000] [--commands sample fit ...] [--repeat 1]
+Usage: python experiments/bench_cli.py [--samples 16000] [--commands sample fit ...] [--repeat 1] [--no-compile]
 
 Each subcommand runs (``demo`` and ``margin``, which read no file, once) on the embedded insertion demonstration (13,001 samples at 1 kHz) and on the
 same demonstration sampled to ``--samples`` points, as ``python -m gdmp_jax.cli ...`` in a new
 process, twice: the first call with an empty persistent compilation cache (``GDMP_CACHE_DIR`` a
 new folder: everything compiles), the second with the cache the first call filled. The wall time
-of each call includes the interpreter, the imports (timed alone as ``import``), the compilation
+of each call includes the interpreter, the imports (timed alone as ``import``: the subcommands'
+modules, and with them JAX and the package), the compilation
 or the cache's loading, the run and the writing; its CPU time (user and system, the figure
 workers included) over the cores is the least wall time any overlap of its work could give.
 The reference in the same process is the ``--no-cache`` call, which compiles every time (what every call cost before the cache):
 ``second_over_no_cache`` is the ratio. Last, the warm in-process fit of the ``--samples``-point
 demonstration (``warm_fit``: best and median of 20, the issue's target 50 ms). Writes ``bench_cli.json``.
+
+First the package's modules are compiled to bytecode (``compileall``), as installing it from a
+wheel does: an editable install under ``PYTHONDONTWRITEBYTECODE=1`` (this project's sandbox sets
+it) never writes ``__pycache__``, and every call then compiled the package's 64 modules from
+source, 0.1-0.15 s. ``--no-compile`` leaves the package as it is; the JSON says which.
 """
 
 from __future__ import annotations
@@ -62,9 +68,20 @@ def _call(args, cache, workdir):
 
 
 def _import_time() -> float:
+    """Wall time [s] of a new interpreter importing what every call imports: the subcommands'
+    modules (``gdmp_jax.cli.COMMANDS``; ``import gdmp_jax.cli`` alone imports no JAX)."""
     start = time.perf_counter()
-    subprocess.run([sys.executable, "-c", "import gdmp_jax.cli"], check=True)
+    subprocess.run([sys.executable, "-c", "import gdmp_jax.cli; gdmp_jax.cli.COMMANDS"], check=True)
     return time.perf_counter() - start
+
+
+def _compile_bytecode() -> bool:
+    """Compile the package's modules to ``__pycache__`` as a wheel's install does; whether all were."""
+    import compileall
+
+    import gdmp_jax
+
+    return bool(compileall.compile_dir(os.path.dirname(gdmp_jax.__file__), quiet=2))
 
 
 def _warm_fit(path: str, repeat: int = 20) -> dict:
@@ -107,7 +124,9 @@ def main() -> None:
     ap.add_argument("--samples", type=int, default=16_000)
     ap.add_argument("--commands", nargs="+", default=list(COMMANDS), choices=list(COMMANDS))
     ap.add_argument("--repeat", type=int, default=1, help="second calls to time (the best is kept)")
+    ap.add_argument("--no-compile", action="store_true", help="do not compile the package's bytecode first")
     args = ap.parse_args()
+    compiled = False if args.no_compile else _compile_bytecode()
     rows = {}
     with tempfile.TemporaryDirectory() as root:
         files = _demo_files(root, args.samples)
@@ -132,11 +151,12 @@ def main() -> None:
                       f"(CPU {second_cpu:5.2f} s)  no cache {no_cache:6.2f} s  ({no_cache / second:.1f}x)", flush=True)
         imports = min(_import_time() for _ in range(3))
         warm = _warm_fit(files[f"{args.samples}_samples"]["DEMO"])
-    print(f"import gdmp_jax.cli: {imports:.2f} s")
+    print(f"import of the subcommands' modules: {imports:.2f} s (bytecode compiled first: {compiled})")
     print(f"warm in-process fit of {warm['samples']} samples: best {warm['best_ms']:.1f} ms, median {warm['median_ms']:.1f} ms")
     write_json("bench_cli.json", {"samples": {k: v["samples"] for k, v in files.items()}, "import_s": imports,
                                   "warm_fit": warm,
-                                  "cores": os.cpu_count(),
+                                  "cores": os.cpu_count(), "bytecode_compiled": compiled,
+                                  "PYTHONDONTWRITEBYTECODE": os.environ.get("PYTHONDONTWRITEBYTECODE", ""),
                                   "ml_dtypes": importlib.metadata.version("ml_dtypes"), "commands": rows})
 
 

@@ -8,46 +8,60 @@ importing the package adds ``--xla_cpu_use_fusion_emitters=false`` to ``XLA_FLAG
 :mod:`gdmp_jax._xla_flags`), which only takes effect when ``gdmp_jax`` is imported before ``jax``.
 """
 
+from __future__ import annotations
+
+import importlib
+import sys
+import types
+
 from gdmp_jax import _xla_flags
 
 _xla_flags.configure()
 
-from gdmp_jax.basis import RBFBasis, authors_basis, basis_functions  # noqa: E402
-from gdmp_jax.demos import Demonstration, make_demo  # noqa: E402
-from gdmp_jax.path import FitQuality, GeometricPath, evaluate, fit_path, fit_quality  # noqa: E402
-from gdmp_jax.phase import Phase, clamp_phase, original_phase, phase_from_arrays  # noqa: E402
-from gdmp_jax.primitives import Trajectory  # noqa: E402
-from gdmp_jax.primitives.gdmp import SphereObstacles, obstacle_acceleration, reference, rollout  # noqa: E402
-from gdmp_jax.sampling import SpatialSamples, default_capacity, spatial_sampling, valid_mask  # noqa: E402
-from gdmp_jax.scaling import Gains, default_gains, scaling  # noqa: E402
+#: The module of :mod:`gdmp_jax` that defines each name of the package's namespace. A name is
+#: imported on its first use (PEP 562), so that ``import gdmp_jax`` imports no JAX: the ``gdmp``
+#: command forks its figure worker before JAX's import (:mod:`gdmp_jax.cli._figures`).
+_EXPORTS = {
+    "RBFBasis": "basis", "authors_basis": "basis", "basis_functions": "basis",
+    "Demonstration": "demos", "make_demo": "demos",
+    "FitQuality": "path", "GeometricPath": "path", "evaluate": "path", "fit_path": "path", "fit_quality": "path",
+    "Phase": "phase", "clamp_phase": "phase", "original_phase": "phase", "phase_from_arrays": "phase",
+    "Trajectory": "primitives",
+    "SphereObstacles": "primitives.gdmp", "obstacle_acceleration": "primitives.gdmp", "reference": "primitives.gdmp",
+    "rollout": "primitives.gdmp",
+    "SpatialSamples": "sampling", "default_capacity": "sampling", "spatial_sampling": "sampling", "valid_mask": "sampling",
+    "Gains": "scaling", "default_gains": "scaling", "scaling": "scaling",
+}
 
 __version__ = "0.1.0"
 
-__all__ = [
-    "Demonstration",
-    "FitQuality",
-    "Gains",
-    "GeometricPath",
-    "Phase",
-    "RBFBasis",
-    "SpatialSamples",
-    "SphereObstacles",
-    "Trajectory",
-    "authors_basis",
-    "basis_functions",
-    "clamp_phase",
-    "default_capacity",
-    "default_gains",
-    "evaluate",
-    "fit_path",
-    "fit_quality",
-    "make_demo",
-    "obstacle_acceleration",
-    "original_phase",
-    "phase_from_arrays",
-    "reference",
-    "rollout",
-    "scaling",
-    "spatial_sampling",
-    "valid_mask",
-]
+__all__ = sorted(_EXPORTS, key=str.lower)
+
+
+def __getattr__(name: str):
+    """A name of :data:`_EXPORTS`, imported from its module, or a submodule not imported yet."""
+    if name in _EXPORTS:
+        value = getattr(importlib.import_module(f"gdmp_jax.{_EXPORTS[name]}"), name)
+        globals()[name] = value  # found directly from now on
+        return value
+    if not name.startswith("_") and importlib.util.find_spec(f"gdmp_jax.{name}") is not None:
+        return importlib.import_module(f"gdmp_jax.{name}")
+    raise AttributeError(f"module 'gdmp_jax' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_EXPORTS))
+
+
+class _Package(types.ModuleType):
+    """The package, where importing a submodule that shares a name of :data:`_EXPORTS`
+    (``gdmp_jax.scaling``, ``gdmp_jax.reference``) leaves that name the function it exports,
+    as it was when the package imported every name at once."""
+
+    def __setattr__(self, name, value):
+        if name in _EXPORTS and isinstance(value, types.ModuleType):
+            return
+        super().__setattr__(name, value)
+
+
+sys.modules[__name__].__class__ = _Package

@@ -13,9 +13,8 @@ import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
+from gdmp_jax._constraints import CONSTRAINTS
 from gdmp_jax._files import atomic_write
-from gdmp_jax.min_time.limits import CONSTRAINTS
-from gdmp_jax.path import GeometricPath, curve
 
 #: zlib's level for PNG files: Pillow's default (6) took a sixth of a figure's time for files
 #: about 5 % smaller.
@@ -93,6 +92,15 @@ def equal_axes_3d(ax, points) -> None:
         axis.set_major_locator(MaxNLocator(TICKS_3D, steps=[1, 2, 5, 10]))
 
 
+def _curve(path):
+    """``(s, y*(s))`` of a :class:`~gdmp_jax.path.GeometricPath`, or ``path`` where it is that pair."""
+    if hasattr(path, "s_f"):
+        from gdmp_jax.path import curve
+
+        return curve(path)
+    return path
+
+
 def _valid(samples):
     c = int(samples.count)
     return np.asarray(samples.s)[:c], np.asarray(samples.y)[:c], np.asarray(samples.t)[:c]
@@ -104,11 +112,12 @@ def plot_spatial_sampling(t, y, samples, path, filename, coarse=None) -> str:
     Parameters
     ----------
     t, y : (N,), (N, 3) raw demonstration. samples : SpatialSamples.
-    path : GeometricPath, or its :func:`~gdmp_jax.path.curve` (what a process without JAX draws).
+    path : GeometricPath, or its :func:`~gdmp_jax.path.curve` ``(s, y*(s))`` (what a process
+        without JAX draws, :mod:`gdmp_jax.cli._figures`).
     coarse : optional SpatialSamples at a larger delta, drawn for comparison (Fig. 4b).
     """
     s, ys, ts = _valid(samples)
-    grid, fitted = curve(path) if isinstance(path, GeometricPath) else path
+    grid, fitted = _curve(path)
     fig, axes = subplots(2, 2, figsize=(11, 7))
     ax = axes[0, 0]
     for i, name in enumerate("xyz"):

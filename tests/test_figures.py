@@ -204,3 +204,71 @@ def test_the_maps_fixed_layout_keeps_every_label_inside_and_apart(scale, delays,
     for i, a in enumerate(units):
         for other in units[i + 1:]:
             assert not _overlaps(a, other)
+
+
+def test_named_tuples_cross_as_namespaces_of_numpy():
+    from gdmp_jax.sampling import SpatialSamples
+
+    samples = SpatialSamples(t=jnp.arange(3.0), s=jnp.zeros(3), y=jnp.ones((3, 2)), count=jnp.asarray(3),
+                             overflow=jnp.asarray(False))
+    host = _host({"samples": samples, "pair": (jnp.ones(1), 2.0)})
+    assert type(host["samples"]).__name__ == "SimpleNamespace" and type(host["pair"]) is tuple
+    assert host["samples"].y.shape == (3, 2) and int(host["samples"].count) == 3 and type(host["samples"].t) is np.ndarray
+
+
+#: The ``gdmp`` command's start: the worker forked before JAX's import, then JAX's arrays and
+#: named tuples drawn. Prints whether the worker was the early one, and what it had loaded.
+_EARLY = textwrap.dedent("""
+    import json, os, sys
+    from gdmp_jax.cli import _figures
+    assert "jax" not in sys.modules  # the package and the command line's modules import no JAX
+    _figures.fork_early()
+    early = _figures._EARLY[0][0].pid
+    import jax, jax.numpy as jnp
+    from gdmp_jax.loop.metrics import LoopRecord
+    fields = {name: jnp.linspace(0.0, 1.0, 5) for name in LoopRecord._fields}
+    with _figures.Figures() as figures:
+        worker = figures._process.pid
+        figures.draw("plot_loop_traces", {"a": LoopRecord(**fields)}, os.path.join(sys.argv[1], "a.png"))
+        files = figures.files()
+        with open(f"/proc/{worker}/maps") as fh:
+            maps = fh.read()
+    _figures.fork_early()  # JAX has started now: no fork
+    print(json.dumps({"early": early == worker, "files": files, "jaxlib": "jaxlib" in maps,
+                      "matplotlib": "matplotlib" in maps, "again": len(_figures._EARLY)}))
+""")
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc"), reason="reads the worker's mapped files from /proc")
+def test_the_worker_forked_before_jax_draws_without_importing_it(tmp_path):
+    done = subprocess.run([sys.executable, "-c", _EARLY, str(tmp_path)], capture_output=True, text=True, timeout=300,
+                          check=False)
+    assert done.returncode == 0, done.stderr[-2000:]
+    report = json.loads(done.stdout.strip().splitlines()[-1])
+    assert report["early"] and report["files"] == [str(tmp_path / "a.png")]
+    assert report["matplotlib"] and not report["jaxlib"]  # unpickling the records imported no JAX
+    assert report["again"] == 0
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc"), reason="reads the process table from /proc")
+def test_an_early_worker_no_command_took_is_ended(tmp_path):
+    """``gdmp demo`` with a bad flag: the worker forked at the start is gone when the command ends."""
+    log = tmp_path / "log"
+    script = ("import sys; from gdmp_jax.cli import _figures; real = _figures.fork_early\n"
+              "def fork(): real(); print(_figures._EARLY[0][0].pid, flush=True)\n"
+              "_figures.fork_early = fork; sys.argv = ['gdmp', 'demo', '--no-such-flag']\n"
+              "from gdmp_jax.cli import console; console()")
+    with open(log, "w") as fh:  # a file: a worker left running would hold a pipe open
+        done = subprocess.run([sys.executable, "-c", script], stdout=fh, stderr=subprocess.STDOUT, timeout=300, check=False)
+    text = log.read_text()
+    assert done.returncode == 2 and "gdmp: error: unrecognized arguments: --no-such-flag" in text, text[-2000:]
+    assert _group(int(text.split()[0])) == []
+
+
+def test_drawing_lists_the_subcommands_that_draw_in_the_workers():
+    import inspect
+
+    from gdmp_jax import cli
+
+    drawing = [module.__name__.rsplit(".", 1)[1] for module in cli.COMMANDS if "Figures(" in inspect.getsource(module)]
+    assert tuple(drawing) == cli.DRAWING

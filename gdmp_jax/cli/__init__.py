@@ -21,6 +21,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import gc
+import importlib
 import logging
 import os
 import re
@@ -31,17 +32,32 @@ import warnings
 
 import numpy as np
 
-from gdmp_jax import programs
 from gdmp_jax._files import json_text
-from gdmp_jax.cli import demo, fit, margin, plan, reproduce, sample, sweep, tune
+from gdmp_jax.cli import _figures
 from gdmp_jax.cli._common import (SUMMARY_LINES, check_paths, jax_started, summary_lines, use_compilation_cache,
                                   writes_stdout)
 from gdmp_jax.cli._common import write_csv as _write_csv  # noqa: F401  (its old import path)
 
 __all__ = ["COMMANDS", "CPU_OPTIONS", "SIZE_FLAGS", "main", "console"]
 
-#: The subcommands, in the order ``gdmp --help`` lists them.
-COMMANDS = (demo, sample, fit, plan, reproduce, margin, sweep, tune)
+#: The names of the subcommands' modules, in the order ``gdmp --help`` lists them; ``COMMANDS``
+#: are the modules. This module imports them (and so JAX) only when asked for ``COMMANDS``, so
+#: that :func:`console` can fork the figure worker first (:data:`DRAWING`).
+_COMMAND_NAMES = ("demo", "sample", "fit", "plan", "reproduce", "margin", "sweep", "tune")
+#: The subcommands that draw their figures in the workers of :mod:`gdmp_jax.cli._figures`: for
+#: them :func:`console` forks the first worker before JAX's import (tested against the modules).
+DRAWING = ("demo", "sweep")
+
+
+def _commands() -> tuple:
+    """The subcommands' modules (``COMMANDS``), imported on the first call."""
+    return tuple(importlib.import_module(f"gdmp_jax.cli.{command}") for command in _COMMAND_NAMES)
+
+
+def __getattr__(name: str):
+    if name == "COMMANDS":
+        return _commands()
+    raise AttributeError(f"module 'gdmp_jax.cli' has no attribute {name!r}")
 
 
 def _cores() -> int:
@@ -99,7 +115,7 @@ class _Parser(argparse.ArgumentParser):
 def _parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="gdmp", description="Geometric DMPs: spatial sampling, fitting, reproduction.")
     subparsers = parser.add_subparsers(dest="command", required=True)
-    for command in COMMANDS:
+    for command in _commands():
         command.add_parser(subparsers)
     return parser
 
@@ -206,6 +222,8 @@ def main(argv=None) -> int:
     """
     import jax
 
+    from gdmp_jax import programs
+
     jax.config.update("jax_enable_x64", True)
     if not os.environ.get("JAX_LOGGING_LEVEL"):
         jax.config.update("jax_logging_level", "CRITICAL")
@@ -250,9 +268,18 @@ def console() -> None:
     are first moved out of the garbage collector's reach (``gc.freeze``): they live until the
     process ends, and every full collection scanned them all again, which took 0.1 s of a
     ``gdmp demo`` and 0.3 s of each figure worker (:mod:`gdmp_jax.cli._figures` freezes its own
-    after importing matplotlib); what a command makes is collected as before."""
-    gc.freeze()
-    code = main()
+    after importing matplotlib); what a command makes is collected as before.
+
+    For a command of :data:`DRAWING` the first figure worker is forked before anything imports
+    JAX (:func:`gdmp_jax.cli._figures.fork_early`), so that it imports matplotlib meanwhile."""
+    if sys.argv[1:2] and sys.argv[1] in DRAWING:
+        _figures.fork_early()
+    try:
+        _commands()  # the subcommands' modules, and with them JAX and the package
+        gc.freeze()
+        code = main()
+    finally:
+        _figures.end_early()  # forked, and no command took it (a bad flag, an error before it)
     if code not in (130, 143):
         import jax
 

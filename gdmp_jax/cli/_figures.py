@@ -7,10 +7,13 @@ its runtime, because a fork after it is unsafe (XLA's threads); it forks the sec
 imported matplotlib, so the import is paid once. Both are in a process group of their own, which
 the command kills if it fails or is interrupted, so no figure is written after it has ended. If
 the command dies otherwise (a crash, SIGKILL), the first worker sees it within a second and
-kills the second. They are never given a JAX array: the arguments are converted to NumPy first.
-Where ``fork`` is missing, the runtime is already up (``cli.main`` called in a process that has
-used JAX) or other threads run, each figure is drawn here, at once. The files are the same
-either way (tested).
+kills the second. They are never given a JAX array: the arguments are converted to NumPy first,
+and the library's records (named tuples) to namespaces, so that a worker unpickles them without
+importing their modules, and so JAX. The ``gdmp`` command forks the first worker even before it
+imports JAX, for the commands that draw (:func:`fork_early`): matplotlib's import then runs on the
+core that JAX's import leaves idle. Where ``fork`` is missing, the runtime is already up
+(``cli.main`` called in a process that has used JAX) or other threads run, each figure is drawn
+here, at once. The files are the same either way (tested).
 """
 
 from __future__ import annotations
@@ -21,9 +24,10 @@ import multiprocessing
 import os
 import queue
 import signal
+import sys
 import threading
+import types
 
-import jax
 import numpy as np
 
 from gdmp_jax.cli._common import jax_started
@@ -32,21 +36,30 @@ from gdmp_jax.cli._common import jax_started
 _POLL = 1.0
 
 
+#: The worker :func:`fork_early` forked, for the next :class:`Figures` (at most one).
+_EARLY: list = []
+
+
 def _can_fork() -> bool:
-    """True where a fork is safe: ``fork`` exists, JAX's runtime has not started and no other
-    Python thread runs (a notebook's kernel, a caller's threads: one may hold a lock the worker needs)."""
-    return "fork" in multiprocessing.get_all_start_methods() and not jax_started() and threading.active_count() == 1
+    """True where a fork is safe: ``fork`` exists, JAX's runtime has not started (JAX not
+    imported at all, or its backend not up) and no other Python thread runs (a notebook's kernel,
+    a caller's threads: one may hold a lock the worker needs)."""
+    return ("fork" in multiprocessing.get_all_start_methods() and threading.active_count() == 1
+            and ("jax" not in sys.modules or not jax_started()))
 
 
 def _host(tree):
-    """``tree`` with every JAX array as a NumPy array (what may cross to the workers); dicts keep
-    their order (``jax.tree_util`` would sort their keys, and a figure's legend with them)."""
-    if isinstance(tree, jax.Array):
+    """``tree`` with every JAX array as a NumPy array and every named tuple as a
+    :class:`types.SimpleNamespace` of its fields (what may cross to the workers: nothing whose
+    unpickling imports JAX); dicts keep their order (``jax.tree_util`` would sort their keys,
+    and a figure's legend with them)."""
+    jax = sys.modules.get("jax")  # not imported: no JAX array
+    if jax is not None and isinstance(tree, jax.Array):
         return np.asarray(tree)
     if isinstance(tree, dict):
         return type(tree)((k, _host(v)) for k, v in tree.items())
     if isinstance(tree, tuple) and hasattr(tree, "_fields"):
-        return type(tree)(*(_host(v) for v in tree))
+        return types.SimpleNamespace(**{k: _host(v) for k, v in zip(tree._fields, tree)})
     if isinstance(tree, (list, tuple)):
         return type(tree)(_host(v) for v in tree)
     return tree
@@ -103,6 +116,46 @@ def _draw_jobs(jobs, results, parent: int) -> bool:
             results.send((index, False, RuntimeError(message)))
 
 
+def _fork():
+    """Fork the first worker (:func:`_serve`); ``(process, jobs, results)``."""
+    context = multiprocessing.get_context("fork")
+    jobs = context.Queue()  # its feeder thread sends: no wait while a worker draws
+    results, theirs = context.Pipe(duplex=False)
+    process = context.Process(target=_serve, args=(jobs, theirs), daemon=True, name="gdmp-figures")
+    process.start()
+    with contextlib.suppress(OSError):  # also here: killpg must find the group at once
+        os.setpgid(process.pid, process.pid)
+    theirs.close()
+    return process, jobs, results
+
+
+def fork_early() -> None:
+    """Fork the first worker now, for the next :class:`Figures` of this process: ``gdmp``'s start,
+    before it imports JAX, for a command that draws. Its import of matplotlib (0.3-0.5 s) then runs
+    while this process imports JAX, on the core that import leaves idle. Nothing where a fork is
+    not safe (:func:`_can_fork`); :func:`end_early` ends a worker no :class:`Figures` took."""
+    if not _EARLY and _can_fork():
+        _EARLY.append(_fork())
+
+
+def end_early() -> None:
+    """Kill the worker of :func:`fork_early` if no :class:`Figures` took it (the command failed
+    first, or draws nothing)."""
+    while _EARLY:
+        _kill(*_EARLY.pop())
+
+
+def _kill(process, jobs, results) -> None:
+    """End a worker and its second at once: nothing is drawn after this."""
+    with contextlib.suppress(OSError):
+        os.killpg(process.pid, signal.SIGKILL)
+    process.kill()
+    process.join()
+    jobs.cancel_join_thread()
+    jobs.close()
+    results.close()
+
+
 class Figures:
     """Figures of :mod:`gdmp_jax.plots` drawn by worker processes where they can be forked.
 
@@ -117,15 +170,12 @@ class Figures:
     def __init__(self, worker: bool = True):
         self._count, self._done = 0, {}
         self._process = self._results = self._jobs = None
-        if worker and _can_fork():
-            context = multiprocessing.get_context("fork")
-            self._jobs = context.Queue()  # its feeder thread sends: no wait while a worker draws
-            self._results, theirs = context.Pipe(duplex=False)
-            self._process = context.Process(target=_serve, args=(self._jobs, theirs), daemon=True, name="gdmp-figures")
-            self._process.start()
-            with contextlib.suppress(OSError):  # also here: killpg must find the group at once
-                os.setpgid(self._process.pid, self._process.pid)
-            theirs.close()
+        if not worker:
+            end_early()
+        elif _EARLY:  # forked at the command's start (fork_early)
+            self._process, self._jobs, self._results = _EARLY.pop()
+        elif _can_fork():
+            self._process, self._jobs, self._results = _fork()
 
     def draw(self, name: str, *args, **kwargs) -> None:
         """Draw ``gdmp_jax.plots.<name>(*args, **kwargs)``; its file name comes with :meth:`files`."""
@@ -154,17 +204,12 @@ class Figures:
     def __exit__(self, kind, *rest) -> None:
         if self._process is None:
             return
-        if kind is None:
-            self._jobs.put(None)
-            self._jobs.put(None)
-            self._process.join()
-        else:  # interrupted or failed: no figure is drawn after the command has ended
-            with contextlib.suppress(OSError):
-                os.killpg(self._process.pid, signal.SIGKILL)
-            self._process.kill()
-            self._process.join()
-            self._jobs.cancel_join_thread()
+        if kind is not None:  # interrupted or failed: no figure is drawn after the command has ended
+            _kill(self._process, self._jobs, self._results)
+            return
+        self._jobs.put(None)
+        self._jobs.put(None)
+        self._process.join()
         self._jobs.close()
-        if kind is None:
-            self._jobs.join_thread()  # its feeder thread ended: a later Figures may fork again
+        self._jobs.join_thread()  # its feeder thread ended: a later Figures may fork again
         self._results.close()

@@ -15,11 +15,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from gdmp_jax import _validation
+from gdmp_jax._constraints import CONSTRAINTS
 
 __all__ = ["CONSTRAINTS", "ORDERS", "Boundary", "Limits", "active_groups", "broadcast_problem", "check_boundary",
            "check_problem", "limits", "shared_inputs"]
-
-CONSTRAINTS = ("sdot", "sddot", "sdddot", "task_v", "task_a", "joint_v", "joint_a", "joint_torque")
 
 #: The time order ``p`` of each constraint group of eq. (24)-(26): its bound scales as ``T_f^-p``.
 ORDERS = {"sdot": 1, "sddot": 2, "sdddot": 3, "task_v": 1, "task_a": 2, "joint_v": 1, "joint_a": 2}
