@@ -6,11 +6,14 @@ dtype of its inputs; for float64 (which the minimum-time solver needs) call
 line, the experiments and the tests do. The one exception is documented: on jaxlib < 0.11
 importing the package adds ``--xla_cpu_use_fusion_emitters=false`` to ``XLA_FLAGS`` (see
 :mod:`gdmp_jax._xla_flags`), which only takes effect when ``gdmp_jax`` is imported before ``jax``.
+The names below are imported from their modules on first use: ``import gdmp_jax`` alone imports
+no JAX.
 """
 
 from __future__ import annotations
 
 import importlib
+import importlib.util
 import sys
 import types
 
