@@ -10,12 +10,10 @@ The names below are imported from their modules on first use: ``import gdmp_jax`
 no JAX.
 """
 
-from __future__ import annotations
-
-import importlib
-import importlib.util
-import sys
-import types
+import importlib as _importlib
+import importlib.util as _importlib_util
+import sys as _sys
+import types as _types
 
 from gdmp_jax import _xla_flags
 
@@ -44,27 +42,27 @@ __all__ = sorted(_EXPORTS, key=str.lower)
 def __getattr__(name: str):
     """A name of :data:`_EXPORTS`, imported from its module, or a submodule not imported yet."""
     if name in _EXPORTS:
-        value = getattr(importlib.import_module(f"gdmp_jax.{_EXPORTS[name]}"), name)
+        value = getattr(_importlib.import_module(f"gdmp_jax.{_EXPORTS[name]}"), name)
         globals()[name] = value  # found directly from now on
         return value
-    if not name.startswith("_") and importlib.util.find_spec(f"gdmp_jax.{name}") is not None:
-        return importlib.import_module(f"gdmp_jax.{name}")
+    if not name.startswith("_") and _importlib_util.find_spec(f"gdmp_jax.{name}") is not None:
+        return _importlib.import_module(f"gdmp_jax.{name}")
     raise AttributeError(f"module 'gdmp_jax' has no attribute {name!r}")
 
 
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_EXPORTS))
+def __dir__() -> list:
+    return sorted({name for name in globals() if not name.startswith("_")} | set(_EXPORTS) | {"__version__"})
 
 
-class _Package(types.ModuleType):
+class _Package(_types.ModuleType):
     """The package, where importing a submodule that shares a name of :data:`_EXPORTS`
     (``gdmp_jax.scaling``, ``gdmp_jax.reference``) leaves that name the function it exports,
     as it was when the package imported every name at once."""
 
     def __setattr__(self, name, value):
-        if name in _EXPORTS and isinstance(value, types.ModuleType):
+        if name in _EXPORTS and isinstance(value, _types.ModuleType):
             return
         super().__setattr__(name, value)
 
 
-sys.modules[__name__].__class__ = _Package
+_sys.modules[__name__].__class__ = _Package

@@ -19,8 +19,9 @@ from gdmp_jax._files import atomic_write
 #: zlib's level for PNG files: Pillow's default (6) took a sixth of a figure's time for files
 #: about 5 % smaller.
 PNG_COMPRESSION = 1
-#: The most ticks on each axis of a 3-D panel (:func:`equal_axes_3d`).
-TICKS_3D = 5
+#: The most intervals between ticks (so at most one tick more) on each axis of a 3-D panel
+#: (:func:`equal_axes_3d`).
+TICK_INTERVALS_3D = 5
 
 __all__ = ["equal_axes_3d", "fixed_layout", "plot_spatial_sampling", "plot_spatial_adaptation", "plot_maps",
            "plot_loop_traces", "plot_nyquist", "save_figure", "subplots"]
@@ -75,7 +76,7 @@ def fixed_layout(fig, left: float = 1.05, right: float = 0.2, bottom: float = 0.
 
 def equal_axes_3d(ax, points) -> None:
     """Give the 3-D axes ``ax`` one scale on x, y and z: a cube around ``points`` (..., 3), with
-    at most :data:`TICKS_3D` ticks on each axis.
+    at most :data:`TICK_INTERVALS_3D` intervals between ticks on each axis.
 
     Without it matplotlib stretches each axis to its own data range, so a sphere is drawn as an
     ellipsoid and distances along z cannot be compared with those along x. Its default of about
@@ -89,7 +90,7 @@ def equal_axes_3d(ax, points) -> None:
            zlim=(centre[2] - half, centre[2] + half))
     ax.set_box_aspect((1.0, 1.0, 1.0))
     for axis in (ax.xaxis, ax.yaxis, ax.zaxis):
-        axis.set_major_locator(MaxNLocator(TICKS_3D, steps=[1, 2, 5, 10]))
+        axis.set_major_locator(MaxNLocator(TICK_INTERVALS_3D, steps=[1, 2, 5, 10]))
 
 
 def _curve(path):

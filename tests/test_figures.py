@@ -168,12 +168,12 @@ def _overlaps(a, b) -> bool:
 
 
 @pytest.mark.parametrize("scale", [1.0, -12345.678, 1e-5, 3e7, 0.97])
-@pytest.mark.parametrize("delays", [3, 4])
-def test_the_maps_fixed_layout_keeps_every_label_inside_and_apart(scale, delays, tmp_path):
+@pytest.mark.parametrize("stiffnesses", [1, 2])
+def test_the_maps_fixed_layout_keeps_every_label_inside_and_apart(scale, stiffnesses, tmp_path):
     """:data:`gdmp_jax.plots.MAP_LAYOUT` (in place of ``tight_layout``) for a row of three maps
-    (``gdmp demo``'s) and a 2 x 2 grid, colorbar labels of up to six characters or an offset text:
-    every text lies inside the figure, no panel with its colorbar overlaps another, and none
-    overlaps the figure's title."""
+    (``gdmp demo``'s) and for six maps in two rows of four, colorbar labels of up to six characters
+    or an offset text: every text lies inside the figure, no panel with its colorbar overlaps
+    another, and none overlaps the figure's title."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 
     from gdmp_jax import plots
@@ -183,8 +183,10 @@ def test_the_maps_fixed_layout_keeps_every_label_inside_and_apart(scale, delays,
     try:
         plots.save_figure = lambda fig, *args, **kwargs: figures.append(fig) or real(fig, *args, **kwargs)
         m, b = np.linspace(0.2, 4.0, 20), np.linspace(1.7, 340.0, 30)
-        values = scale * (1.0 + np.sin(m[:, None, None] + 0.01 * b[None, :, None] + np.arange(delays)))
-        grid = {"axes": {"m": m, "b": b, "t0": np.arange(delays) * 0.01}, "value": values}
+        rest = np.arange(3)[:, None] + 0.5 * np.arange(stiffnesses)[None, :]
+        values = scale * (1.0 + np.sin(m[:, None, None, None] + 0.01 * b[None, :, None, None] + rest))
+        grid = {"axes": {"m": m, "b": b, "t0": np.arange(3) * 0.01, "k_h": 300.0 + 200.0 * np.arange(stiffnesses)},
+                "value": values}
         plots.plot_maps(grid, "value", tmp_path / "maps.png", overlay={"values": values, "level": scale, "label": "1"})
     finally:
         plots.save_figure = real
@@ -194,7 +196,8 @@ def test_the_maps_fixed_layout_keeps_every_label_inside_and_apart(scale, delays,
     figure = fig.bbox
     panels = [ax for ax in fig.axes if ax.get_label() != "<colorbar>" and ax.axison]
     bars = [ax for ax in fig.axes if ax.get_label() == "<colorbar>"]
-    assert len(panels) == len(bars) == delays
+    assert len(panels) == len(bars) == 3 * stiffnesses
+    assert len({round(panel.get_position().y0, 3) for panel in panels}) == stiffnesses  # one row, or two
     units = [panel.get_tightbbox(renderer).union([panel.get_tightbbox(renderer), bar.get_tightbbox(renderer)])
              for panel, bar in zip(panels, bars)]
     title = fig._suptitle.get_window_extent(renderer)
@@ -272,3 +275,55 @@ def test_drawing_lists_the_subcommands_that_draw_in_the_workers():
 
     drawing = [module.__name__.rsplit(".", 1)[1] for module in cli.COMMANDS if "Figures(" in inspect.getsource(module)]
     assert tuple(drawing) == cli.DRAWING
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc"), reason="reads the process table from /proc")
+def test_an_early_worker_ends_when_the_command_dies_during_its_import(tmp_path):
+    """The command gone while the early worker still imports matplotlib (SIGTERM before the
+    command's handlers, a crash): the worker knows the command's pid from the fork, not from
+    ``getppid()`` after its import (which is then 1), and both workers end."""
+    log = tmp_path / "log"
+    script = ("import os; from gdmp_jax.cli import _figures; _figures.fork_early(); "
+              "print(_figures._EARLY[0][0].pid, flush=True); os._exit(0)")
+    with open(log, "w") as fh:  # a file: a worker left running would hold a pipe open
+        done = subprocess.run([sys.executable, "-c", script], stdout=fh, stderr=subprocess.STDOUT, timeout=300, check=False)
+    assert done.returncode == 0, log.read_text()[-2000:]
+    group = int(log.read_text().split()[0])
+    deadline = time.monotonic() + 15
+    while _group(group) and time.monotonic() < deadline:  # the import, then a look every second (_POLL)
+        time.sleep(0.1)
+    assert _group(group) == []
+
+
+def test_a_path_crosses_as_its_curve():
+    from gdmp_jax.demos import make_demo
+    from gdmp_jax.path import curve
+    from gdmp_jax.primitives.gdmp import fit_model
+
+    demo = make_demo("insertion")
+    path = fit_model(demo.t, demo.y, 0.02).path
+    grid, fitted = _host({"path": path})["path"]
+    expected = curve(path)
+    np.testing.assert_array_equal(grid, expected[0])
+    np.testing.assert_array_equal(fitted, expected[1])
+
+
+def test_an_early_workers_warnings_are_one_line(tmp_path):
+    """A warning while drawing in the worker forked before the command's settings (an all-NaN
+    overlay: NumPy's ``nanmin``) is the command line's one line ``gdmp: warning: ...``."""
+    script = textwrap.dedent("""
+        import os, sys
+        import numpy as np
+        from gdmp_jax.cli import _figures
+        _figures.fork_early()
+        grid = {"axes": {"m": [1.0, 2.0], "b": [3.0, 4.0, 5.0]}, "value": np.arange(6.0).reshape(2, 3)}
+        with _figures.Figures() as figures:
+            figures.draw("plot_maps", grid, "value", os.path.join(sys.argv[1], "a.png"),
+                         overlay={"values": np.full((2, 3), np.nan), "level": 0.0, "label": "x"})
+            figures.files()
+    """)
+    done = subprocess.run([sys.executable, "-c", script, str(tmp_path)], capture_output=True, text=True, timeout=300,
+                          check=False)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "gdmp: warning: All-NaN slice encountered" in done.stderr
+    assert "RuntimeWarning" not in done.stderr

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import functools
 import gc
 import importlib
 import logging
@@ -34,8 +35,8 @@ import numpy as np
 
 from gdmp_jax._files import json_text
 from gdmp_jax.cli import _figures
-from gdmp_jax.cli._common import (SUMMARY_LINES, check_paths, jax_started, summary_lines, use_compilation_cache,
-                                  writes_stdout)
+from gdmp_jax.cli._common import (SUMMARY_LINES, check_paths, jax_started, show_warning, summary_lines,
+                                  use_compilation_cache, writes_stdout)
 from gdmp_jax.cli._common import write_csv as _write_csv  # noqa: F401  (its old import path)
 
 __all__ = ["COMMANDS", "CPU_OPTIONS", "SIZE_FLAGS", "main", "console"]
@@ -49,14 +50,18 @@ _COMMAND_NAMES = ("demo", "sample", "fit", "plan", "reproduce", "margin", "sweep
 DRAWING = ("demo", "sweep")
 
 
+@functools.cache
 def _commands() -> tuple:
     """The subcommands' modules (``COMMANDS``), imported on the first call."""
     return tuple(importlib.import_module(f"gdmp_jax.cli.{command}") for command in _COMMAND_NAMES)
 
 
 def __getattr__(name: str):
+    """``COMMANDS``, or a subcommand's module (``gdmp_jax.cli.demo``), imported when asked for."""
     if name == "COMMANDS":
         return _commands()
+    if name in _COMMAND_NAMES:
+        return importlib.import_module(f"gdmp_jax.cli.{name}")
     raise AttributeError(f"module 'gdmp_jax.cli' has no attribute {name!r}")
 
 
@@ -228,7 +233,7 @@ def main(argv=None) -> int:
     if not os.environ.get("JAX_LOGGING_LEVEL"):
         jax.config.update("jax_logging_level", "CRITICAL")
     with warnings.catch_warnings(), _terminate_as_exception():
-        warnings.showwarning = lambda message, *rest, **kw: print(f"gdmp: warning: {message}", file=sys.stderr)
+        warnings.showwarning = show_warning
         try:
             args = _parser().parse_args(argv)
             _compile_for_size(args)

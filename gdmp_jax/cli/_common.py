@@ -5,12 +5,13 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 
 import numpy as np
 
 from gdmp_jax._files import STDOUT, atomic_write, check_output, check_output_folder
 
-__all__ = ["DEMO_HELP", "SUMMARY_LINES", "add_topic", "cache_dir", "check_paths", "writes_stdout", "check_stop_at", "format_value", "jax_started", "subcommand", "summary_lines",
+__all__ = ["DEMO_HELP", "SUMMARY_LINES", "add_topic", "cache_dir", "check_paths", "writes_stdout", "check_stop_at", "format_value", "jax_started", "show_warning", "subcommand", "summary_lines",
            "task_path", "unlimited", "use_compilation_cache", "write_csv", "TRAJECTORY_HEADER", "trajectory_columns"]
 
 #: The most lines of the human summary a command prints.
@@ -41,6 +42,11 @@ def subcommand(subparsers, name: str, run, help: str, *, inputs=(), outputs=(), 
     parser.set_defaults(run=run, inputs=tuple(inputs), outputs=tuple(outputs), folders=tuple(folders),
                         binary=tuple(binary), runs_long=runs_long)
     return parser
+
+
+def show_warning(message, *rest, **kwargs) -> None:
+    """:func:`warnings.showwarning` of the command line: one line ``gdmp: warning: ...`` on stderr."""
+    print(f"gdmp: warning: {message}", file=sys.stderr)
 
 
 def jax_started() -> bool:

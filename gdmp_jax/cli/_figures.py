@@ -27,10 +27,11 @@ import signal
 import sys
 import threading
 import types
+import warnings
 
 import numpy as np
 
-from gdmp_jax.cli._common import jax_started
+from gdmp_jax.cli._common import jax_started, show_warning
 
 #: How often [s] an idle worker checks that the process that forked it is alive.
 _POLL = 1.0
@@ -49,13 +50,16 @@ def _can_fork() -> bool:
 
 
 def _host(tree):
-    """``tree`` with every JAX array as a NumPy array and every named tuple as a
-    :class:`types.SimpleNamespace` of its fields (what may cross to the workers: nothing whose
-    unpickling imports JAX); dicts keep their order (``jax.tree_util`` would sort their keys,
-    and a figure's legend with them)."""
-    jax = sys.modules.get("jax")  # not imported: no JAX array
+    """``tree`` with every JAX array as a NumPy array, a :class:`~gdmp_jax.path.GeometricPath` as
+    its :func:`~gdmp_jax.path.curve` (what a figure draws of it, evaluated here) and every other
+    named tuple as a :class:`types.SimpleNamespace` of its fields (what may cross to the workers:
+    nothing whose unpickling imports JAX); dicts keep their order (``jax.tree_util`` would sort
+    their keys, and a figure's legend with them)."""
+    jax, path = sys.modules.get("jax"), sys.modules.get("gdmp_jax.path")  # not imported: none of theirs
     if jax is not None and isinstance(tree, jax.Array):
         return np.asarray(tree)
+    if path is not None and isinstance(tree, path.GeometricPath):
+        return path.curve(tree)
     if isinstance(tree, dict):
         return type(tree)((k, _host(v)) for k, v in tree.items())
     if isinstance(tree, tuple) and hasattr(tree, "_fields"):
@@ -73,17 +77,21 @@ def _draw(job):
     return getattr(plots, name)(*args, **kwargs)
 
 
-def _serve(jobs, results) -> None:
+def _serve(jobs, results, parent: int) -> None:
     """The first worker: import matplotlib, fork the second, and with it draw the jobs
     ``(index, job)`` of the queue ``jobs``, sending ``(index, True, file)`` or ``(index, False,
-    error)`` to ``results``, until ``None`` (one for each worker)."""
+    error)`` to ``results``, until ``None`` (one for each worker), or until the command, the
+    process ``parent`` (given: it may be gone before matplotlib's import ends), is gone. Warnings
+    are one line ``gdmp: warning: ...`` and NumPy's floating-point errors ignored, as in the
+    command (its settings do not reach a worker forked before them)."""
     os.setpgid(0, 0)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    warnings.showwarning = show_warning
+    np.seterr(all="ignore")
     import gdmp_jax.plots  # noqa: F401  (matplotlib's import, while the command computes)
 
     gc.freeze()  # the modules' objects, out of the collector's reach (0.3 s a worker: cli.console)
-    parent = os.getppid()
     second = os.fork()
     if second == 0:  # the second watches the first worker, its parent
         try:
@@ -121,7 +129,7 @@ def _fork():
     context = multiprocessing.get_context("fork")
     jobs = context.Queue()  # its feeder thread sends: no wait while a worker draws
     results, theirs = context.Pipe(duplex=False)
-    process = context.Process(target=_serve, args=(jobs, theirs), daemon=True, name="gdmp-figures")
+    process = context.Process(target=_serve, args=(jobs, theirs, os.getpid()), daemon=True, name="gdmp-figures")
     process.start()
     with contextlib.suppress(OSError):  # also here: killpg must find the group at once
         os.setpgid(process.pid, process.pid)
@@ -160,7 +168,8 @@ class Figures:
     """Figures of :mod:`gdmp_jax.plots` drawn by worker processes where they can be forked.
 
     Use it as a context manager, entered before the command computes anything: the first worker
-    is forked then, and both are ended on leaving (killed if an exception leaves the block).
+    is forked then (or the one :func:`fork_early` forked is taken), and both are ended on leaving
+    (killed if an exception leaves the block).
 
     Parameters
     ----------
