@@ -86,6 +86,22 @@ def _group(pgid: int) -> list:
     return found
 
 
+def _emptied(pgid: int, seconds: float) -> list:
+    """:func:`_group` of ``pgid`` once it is empty, or after ``seconds``."""
+    deadline = time.monotonic() + seconds
+    while _group(pgid) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    return _group(pgid)
+
+
+def _overlaps(a, b) -> bool:
+    """Whether the boxes ``a`` and ``b`` share an area."""
+    from matplotlib.transforms import Bbox
+
+    overlap = Bbox.intersection(a, b)
+    return overlap is not None and overlap.width > 0 and overlap.height > 0
+
+
 @pytest.mark.skipif(not os.path.isdir("/proc"), reason="reads the process table from /proc")
 def test_both_workers_end_when_the_command_is_killed(tmp_path):
     log = tmp_path / "log"
@@ -94,10 +110,7 @@ def test_both_workers_end_when_the_command_is_killed(tmp_path):
                               timeout=300, check=False)
     assert done.returncode == -signal.SIGKILL, log.read_text()[-2000:]
     group = int(log.read_text().split()[0])
-    deadline = time.monotonic() + 10
-    while _group(group) and time.monotonic() < deadline:  # an idle worker looks every second (_POLL)
-        time.sleep(0.1)
-    assert _group(group) == []
+    assert _emptied(group, 10) == []  # an idle worker looks every second (_POLL)
 
 
 def test_an_error_drawing_here_is_raised_as_it_is():
@@ -136,7 +149,6 @@ def test_fixed_layout_keeps_every_label_inside_the_figure_and_off_the_other_pane
     spatial-sampling figure, with tick labels up to eight characters or an offset text ("1e7"):
     every text lies inside the figure, and no panel's texts overlap another panel's."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.transforms import Bbox
 
     from gdmp_jax.plots import fixed_layout, subplots
 
@@ -156,15 +168,7 @@ def test_fixed_layout_keeps_every_label_inside_the_figure_and_off_the_other_pane
         boxes.append(box)
     for i, a in enumerate(boxes):
         for b in boxes[i + 1:]:
-            overlap = Bbox.intersection(a, b)
-            assert overlap is None or overlap.width <= 0 or overlap.height <= 0
-
-
-def _overlaps(a, b) -> bool:
-    from matplotlib.transforms import Bbox
-
-    overlap = Bbox.intersection(a, b)
-    return overlap is not None and overlap.width > 0 and overlap.height > 0
+            assert not _overlaps(a, b)
 
 
 @pytest.mark.parametrize("scale", [1.0, -12345.678, 1e-5, 3e7, 0.97])
@@ -289,10 +293,7 @@ def test_an_early_worker_ends_when_the_command_dies_during_its_import(tmp_path):
         done = subprocess.run([sys.executable, "-c", script], stdout=fh, stderr=subprocess.STDOUT, timeout=300, check=False)
     assert done.returncode == 0, log.read_text()[-2000:]
     group = int(log.read_text().split()[0])
-    deadline = time.monotonic() + 15
-    while _group(group) and time.monotonic() < deadline:  # the import, then a look every second (_POLL)
-        time.sleep(0.1)
-    assert _group(group) == []
+    assert _emptied(group, 15) == []  # the import, then a look every second (_POLL)
 
 
 def test_a_path_crosses_as_its_curve():

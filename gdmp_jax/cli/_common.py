@@ -51,7 +51,10 @@ def show_warning(message, *rest, **kwargs) -> None:
 
 def jax_started() -> bool:
     """Whether JAX's backend has started in this process (a private function of JAX: where it is
-    gone, True, the safe answer): it has read ``XLA_FLAGS`` then, and forking is no longer safe."""
+    gone, True, the safe answer): it has read ``XLA_FLAGS`` then, and forking is no longer safe.
+    False without importing JAX where JAX is not imported yet (``gdmp``'s start)."""
+    if "jax" not in sys.modules:
+        return False
     from jax._src import xla_bridge
 
     return getattr(xla_bridge, "backends_are_initialized", lambda: True)()

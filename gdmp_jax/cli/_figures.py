@@ -45,8 +45,7 @@ def _can_fork() -> bool:
     """True where a fork is safe: ``fork`` exists, JAX's runtime has not started (JAX not
     imported at all, or its backend not up) and no other Python thread runs (a notebook's kernel,
     a caller's threads: one may hold a lock the worker needs)."""
-    return ("fork" in multiprocessing.get_all_start_methods() and threading.active_count() == 1
-            and ("jax" not in sys.modules or not jax_started()))
+    return "fork" in multiprocessing.get_all_start_methods() and not jax_started() and threading.active_count() == 1
 
 
 def _host(tree):
