@@ -17,7 +17,7 @@ demonstration (``warm_fit``: best and median of 20, the issue's target 50 ms). W
 First the package's modules are compiled to bytecode (``compileall``), as installing it from a
 wheel does: an editable install under ``PYTHONDONTWRITEBYTECODE=1`` (this project's sandbox sets
 it) never writes ``__pycache__``, and every call then compiled the package's 64 modules from
-source, 0.1-0.15 s. ``--no-compile`` leaves the package's ``__pycache__`` as it is found (an
+source, 0.08-0.11 s a call (docs/cli.md). ``--no-compile`` leaves the package's ``__pycache__`` as it is found (an
 earlier run's bytecode stays: delete it to time compiling from source); ``bytecode_compiled`` in
 the JSON says whether this run compiled it.
 """

@@ -51,7 +51,7 @@ def save_figure(fig, filename, dpi: int = 110, tight: bool = True, **savefig) ->
 
 #: :func:`fixed_layout`'s margins and gaps [in] for :func:`plot_maps`: room for tick labels of up
 #: to six characters on each colorbar (its right) and of five on the b axis, a title over each
-#: panel and the figure's title. ``tight_layout`` took 40 % of a map's time (docs/cli.md).
+#: panel and the figure's title. ``tight_layout`` took 31 % of a map's time (cProfile; docs/cli.md).
 MAP_LAYOUT = {"left": 0.8, "right": 0.7, "bottom": 0.6, "top": 0.75, "wgap": 1.5, "hgap": 0.95}
 
 
@@ -80,8 +80,8 @@ def equal_axes_3d(ax, points) -> None:
 
     Without it matplotlib stretches each axis to its own data range, so a sphere is drawn as an
     ellipsoid and distances along z cannot be compared with those along x. Its default of about
-    eight ticks crowded the labels where two axes meet, and making the ticks was a third of a
-    3-D figure's time (docs/cli.md).
+    eight ticks crowded the labels where two axes meet, and making the ticks was a quarter of a
+    3-D figure's time (cProfile; docs/cli.md).
     """
     pts = np.asarray(points, dtype=float).reshape(-1, 3)
     lo, hi = pts.min(axis=0), pts.max(axis=0)
